@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stairgrasp.adapters.hand import HandModel
+from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model import IKConfig, RobotModel, obstacle_from_points, solve_ik
 from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
 from stairgrasp.services.search import SearchConfig, expand

@@ -20,7 +20,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stairgrasp.adapters.hand import Sphere
+from stairgrasp.services.robot_model.hand import Sphere
 from stairgrasp.services.selection import (FEATURE_NAMES, CloudIndex, FeatureConfig, HandGeometry,
                                            best_component, compute_features, orthogonal_grasps, score, train)
 

@@ -41,8 +41,11 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from stairgrasp.clients.serve import run_services
+    from stairgrasp.clients.wiring import load_service_configs
 
-    return run_services(args.services, _node_config(args, "peer", default_connect=[DEFAULT_ENDPOINT]))
+    # services join the network as clients of their host's router (docs/architecture.md "Processes")
+    return run_services(args.services, _node_config(args, "client", default_connect=[DEFAULT_ENDPOINT]),
+                        service_configs=load_service_configs(args.config))
 
 
 def cmd_router(args: argparse.Namespace) -> int:

@@ -247,9 +247,10 @@ def training_scene(seed: int, index: int, classes: tuple[str, ...] = CLASSES,
 @functools.lru_cache(maxsize=1)
 def stair2_robot() -> Any:
     """This process's STAIR 2 robot as the services load it (description -> RobotModel, hand)."""
+    from stairgrasp.clients.wiring import builtin_robots
     from stairgrasp.services.robots import RobotCache
 
-    return RobotCache().get("stair2")
+    return RobotCache(builtin=builtin_robots).get("stair2")
 
 
 def stratified_order(point_index: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from contextlib import ExitStack
@@ -10,12 +9,13 @@ from pathlib import Path
 from typing import Any
 
 from stairgrasp import protocol as p
+from stairgrasp.adapters.stair2.service import SimAdapterConfig
 from stairgrasp.clients.client import GraspClient, GraspError
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.registry import DEFAULT_SERVICES, get_service
+from stairgrasp.clients.wiring import DEFAULT_SERVICES, embedded_services
 from stairgrasp.services.runtime import Caller, NodeConfig, open_session
 
-__all__ = ["run_demo", "embedded_services", "wait_for_services"]
+__all__ = ["run_demo", "wait_for_services"]
 
 DEFAULT_SCENE = "table_box"
 
@@ -28,18 +28,6 @@ def wait_for_services(caller: Caller, names: tuple[str, ...], timeout: float = 3
         time.sleep(0.05)
     missing = [n for n in names if not caller.instances(n)]
     raise RuntimeError(f"services did not come up: {missing}")
-
-
-def embedded_services(stack: ExitStack, session: Any, config: NodeConfig, recorder: Recorder,
-                      scene: str = DEFAULT_SCENE, seed: int = 0) -> None:
-    """Start every service (and the simulated STAIR 2 on ``scene``) on one in-process session."""
-    from stairgrasp.adapters.stair2.service import build as build_adapter
-
-    for name in DEFAULT_SERVICES:
-        if name == "adapter":
-            stack.enter_context(build_adapter(session, "stair2", config, recorder, scene=scene, seed=seed))
-        else:
-            stack.enter_context(get_service(name).builder()(session, "embedded", config, recorder))
 
 
 class _ProgressLine:
@@ -96,7 +84,7 @@ def run_demo(scene: str = DEFAULT_SCENE, record: str | None = None, seed: int = 
     config = NodeConfig(mode="embedded", workers=2)
     recorder = Recorder(record_dir)
     with open_session(config) as session, ExitStack() as stack:
-        embedded_services(stack, session, config, recorder, scene=scene, seed=seed)
+        embedded_services(stack, session, config, recorder, {"adapter": SimAdapterConfig(scene=scene, seed=seed)})
         with GraspClient(session=session) as client:
             wait_for_services(client.caller, tuple(DEFAULT_SERVICES))
             progress = _ProgressLine(out)
@@ -110,9 +98,3 @@ def run_demo(scene: str = DEFAULT_SCENE, record: str | None = None, seed: int = 
             progress.done()
     print(summary(result, record_dir), file=out)
     return 0 if result.outcome.held else 1
-
-
-def add_arguments(p_: argparse.ArgumentParser) -> None:
-    p_.add_argument("--seed", type=int, default=0, help="scene placement and planner seed")
-    p_.add_argument("--strategy", default="comparative",
-                    choices=[s.value for s in p.Strategy], help="grasp strategy")

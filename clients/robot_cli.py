@@ -14,7 +14,8 @@ import sys
 
 import numpy as np
 
-from stairgrasp.adapters.registry import RobotEntry, RobotRegistryError, get_robot, list_robots
+from stairgrasp.adapters.registry import RobotRegistryError, get_robot, list_robots
+from stairgrasp.services.robot_model.entry import RobotEntry
 
 __all__ = ["RobotCliError", "add_parser", "cmd_describe", "cmd_fk", "cmd_list", "forward_kinematics", "parse_q"]
 

@@ -9,14 +9,15 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Mapping
 from contextlib import ExitStack
 from typing import Any
 
+from stairgrasp.clients.wiring import DEFAULT_SERVICES, get_service, start_services
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.registry import DEFAULT_SERVICES, get_service
 from stairgrasp.services.runtime import NodeConfig, open_session
 
-__all__ = ["default_instance", "run_services", "run_router", "start_services"]
+__all__ = ["default_instance", "run_services", "run_router"]
 
 log = logging.getLogger(__name__)
 
@@ -24,17 +25,6 @@ log = logging.getLogger(__name__)
 def default_instance() -> str:
     host = re.sub(r"[^A-Za-z0-9_.\-]", "-", socket.gethostname())[:40] or "host"
     return f"{host}-{os.getpid()}"
-
-
-def start_services(stack: ExitStack, session: Any, names: list[str], config: NodeConfig,
-                   recorder: Recorder) -> list[Any]:
-    """Build and start the named services on ``session``; ``stack`` closes them."""
-    services = []
-    instance = config.instance or default_instance()
-    for name in names:
-        service = get_service(name).builder()(session, instance, config, recorder)
-        services.append(stack.enter_context(service))
-    return services
 
 
 def _stop_event() -> threading.Event:
@@ -49,14 +39,17 @@ def _stop_event() -> threading.Event:
     return stop
 
 
-def run_services(names: list[str], config: NodeConfig, ready: Any = None) -> int:
+def run_services(names: list[str], config: NodeConfig, ready: Any = None,
+                 service_configs: Mapping[str, Any] | None = None) -> int:
+    """Serve ``names`` (every default service when empty) with their component configs until a signal."""
     names = list(names) or list(DEFAULT_SERVICES)
     for name in names:
         get_service(name)  # unknown names fail before any session opens
     stop = _stop_event()
     recorder = Recorder(config.record, config.viewer)
     with open_session(config) as session, ExitStack() as stack:
-        services = start_services(stack, session, names, config, recorder)
+        services = start_services(stack, session, names, config, recorder, config.instance or default_instance(),
+                                  service_configs)
         if ready is not None:
             ready(services)
         log.info("serving %s; SIGTERM stops", ", ".join(names))

@@ -391,7 +391,7 @@ class Ack(WireModel):
 
 # --- robots ---------------------------------------------------------------------------------------------------
 class HandSpec(WireModel):
-    """A hand model as data (see ``stairgrasp.adapters.hand.HandModel``)."""
+    """A hand model as data (see ``stairgrasp.services.robot_model.hand.HandModel``)."""
 
     name: Name
     joint_names: Annotated[list[Name], Field(min_length=1, max_length=MAX_JOINTS)]

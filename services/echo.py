@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 import time
-from typing import Any
+from dataclasses import dataclass
 
 from stairgrasp import protocol as p
 
-from .runtime import CallContext, NodeConfig, Service, Verb
-from .recorder import Recorder
+from .runtime import BuildContext, CallContext, Service, Verb
 
-__all__ = ["build"]
+__all__ = ["EchoConfig", "CONFIG", "build"]
+
+
+@dataclass(frozen=True)
+class EchoConfig:
+    """The echo service has nothing to configure."""
+
+
+CONFIG = EchoConfig
 
 
 def _echo(message: p.Echo, ctx: CallContext) -> p.Echo:
@@ -23,6 +30,6 @@ def _echo(message: p.Echo, ctx: CallContext) -> p.Echo:
     return message
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    return Service(session, "echo", instance, [Verb("echo", p.Echo, _echo)], workers=config.workers,
-                   max_queue=config.max_queue, recorder=recorder)
+def build(ctx: BuildContext, config: EchoConfig = EchoConfig()) -> Service:
+    return Service(ctx.session, "echo", ctx.instance, [Verb("echo", p.Echo, _echo)], workers=ctx.node.workers,
+                   max_queue=ctx.node.max_queue, recorder=ctx.recorder)

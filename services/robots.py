@@ -1,8 +1,9 @@
 """Robot descriptions for the services: fetched from the robot's adapter, or built in, and turned into models.
 
 Services are robot-agnostic: they learn a robot from its ``RobotDescription`` (the adapter's ``describe``
-verb; for robots whose adapter is not running, the package's own registry, so that a client-supplied cloud
-works without an adapter). Models are cached by the description's hash; each worker thread gets its own
+verb; for robots whose adapter is not running, the descriptions the deployment built in and handed to the
+service at build time, ``BuildContext.builtin_robots``, so that a client-supplied cloud works without an
+adapter). Models are cached by the description's hash; each worker thread gets its own
 copy of the pinocchio/coal data (``RobotModel.clone``), which is not thread-safe.
 """
 
@@ -13,12 +14,14 @@ import json
 import logging
 import threading
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
 from stairgrasp import protocol as p
-from stairgrasp.adapters.hand import HandModel
+from stairgrasp.services.robot_model.entry import RobotEntry
+from stairgrasp.services.robot_model.hand import HandModel
 
-__all__ = ["describe_entry", "local_description", "LoadedRobot", "RobotCache", "description_hash"]
+__all__ = ["describe_entry", "LoadedRobot", "RobotCache", "description_hash"]
 
 log = logging.getLogger(__name__)
 
@@ -33,8 +36,8 @@ def description_hash(mjcf: str, hand: dict, arm_joints: list[str], home_q: list[
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def describe_entry(entry: Any) -> p.RobotDescription:
-    """The wire description of a registry entry (``stairgrasp.adapters.registry.RobotEntry``)."""
+def describe_entry(entry: RobotEntry) -> p.RobotDescription:
+    """The wire description of a robot entry (an adapter's ``RobotEntry``)."""
     mjcf = entry.mjcf_path.read_text()
     hand = entry.hand.to_dict()
     fields = dict(arm_joints=list(entry.arm_joints), home_q=[float(x) for x in entry.home_q],
@@ -43,15 +46,6 @@ def describe_entry(entry: Any) -> p.RobotDescription:
                   ready_q=[float(x) for x in entry.ready_q])
     return p.RobotDescription(robot=entry.name, mjcf=mjcf, hand=p.HandSpec.model_validate_json(json.dumps(hand)),
                               hash=description_hash(mjcf, hand, **fields), **fields)
-
-
-def local_description(robot: str) -> p.RobotDescription | None:
-    from stairgrasp.adapters.registry import UnknownRobotError, get_robot
-
-    try:
-        return describe_entry(get_robot(robot))
-    except UnknownRobotError:
-        return None
 
 
 @dataclass(frozen=True)
@@ -64,8 +58,10 @@ class LoadedRobot:
 class RobotCache:
     """Robot name -> loaded model, per thread; descriptions come from adapters when they are live."""
 
-    def __init__(self, caller: Any | None = None) -> None:
-        self.caller = caller
+    def __init__(self, caller: Any | None = None,
+                 builtin: Callable[[str], p.RobotDescription | None] | None = None) -> None:
+        self.caller = caller  # a stairgrasp.services.runtime.Caller, or None: built-in descriptions only
+        self.builtin = builtin or (lambda robot: None)
         self._descriptions: dict[str, p.RobotDescription] = {}
         self._models: dict[str, Any] = {}  # hash -> the master RobotModel
         self._lock = threading.Lock()
@@ -81,7 +77,7 @@ class RobotCache:
             desc = self.caller.call("adapter", "describe", p.DescribeRequest(), instance=robot, timeout=timeout,
                                     expect=p.RobotDescription)
         if desc is None:
-            desc = local_description(robot)
+            desc = self.builtin(robot)
         if desc is None:
             raise p.ProtocolError(p.ErrorCode.UNKNOWN_ROBOT, f"no adapter serves robot {robot!r} and it is not "
                                   "built in")

@@ -10,7 +10,7 @@ import pytest
 from stairgrasp import protocol as p
 from stairgrasp.adapters.stair2.service import build
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.runtime import Caller, NodeConfig, RemoteError
+from stairgrasp.services.runtime import BuildContext, Caller, NodeConfig, RemoteError
 
 from test_runtime import wait_instances
 
@@ -20,7 +20,7 @@ def adapter():
     from stairgrasp.services.runtime import open_session
 
     with open_session(NodeConfig(mode="embedded")) as session, \
-            build(session, "ignored", NodeConfig(), Recorder(None)), Caller(session) as caller:
+            build(BuildContext(session, "ignored", NodeConfig(), Recorder(None))), Caller(session) as caller:
         wait_instances(caller, "adapter", {"stair2"})
         yield session, caller
 

@@ -14,10 +14,11 @@ import pytest
 from stairgrasp import protocol as p
 from stairgrasp.adapters.stair2.world import SimWorld
 from stairgrasp.clients import GraspClient, GraspError
-from stairgrasp.clients.demo import embedded_services, wait_for_services
+from stairgrasp.adapters.stair2.service import SimAdapterConfig
+from stairgrasp.clients.demo import wait_for_services
 from stairgrasp.services.convert import pose_to_matrix
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.registry import DEFAULT_SERVICES, get_service
+from stairgrasp.clients.wiring import DEFAULT_SERVICES, builtin_robots, embedded_services, start_services
 from stairgrasp.services.runtime import NodeConfig, RemoteError, open_session
 
 from conftest import stairgrasp_cmd
@@ -28,7 +29,8 @@ def embedded(tmp_path_factory):
     record = tmp_path_factory.mktemp("recordings")
     config = NodeConfig(mode="embedded", workers=2)
     with open_session(config) as session, ExitStack() as stack:
-        embedded_services(stack, session, config, Recorder(record, strict=True), scene="table_box", seed=1)
+        embedded_services(stack, session, config, Recorder(record, strict=True),
+                          {"adapter": SimAdapterConfig(scene="table_box", seed=1)})
         with GraspClient(session=session) as client:
             wait_for_services(client.caller, tuple(DEFAULT_SERVICES))
             yield client, record
@@ -40,8 +42,7 @@ def no_adapter():
     config = NodeConfig(mode="embedded", workers=2)
     names = tuple(n for n in DEFAULT_SERVICES if n != "adapter")
     with open_session(config) as session, ExitStack() as stack:
-        for name in names:
-            stack.enter_context(get_service(name).builder()(session, "na", config, Recorder(None)))
+        start_services(stack, session, names, config, Recorder(None), "na")
         with GraspClient(session=session) as client:
             wait_for_services(client.caller, names)
             yield client
@@ -168,7 +169,7 @@ def test_no_path_when_the_robot_starts_in_collision(no_adapter, table_cloud):
     from stairgrasp.services.robots import RobotCache
 
     scene, cands, start = _scene_and_candidates(no_adapter, table_cloud)
-    T = RobotCache().get("stair2").model.fk_arm(np.asarray(STAIR2.home_q))
+    T = RobotCache(builtin=builtin_robots).get("stair2").model.fk_arm(np.asarray(STAIR2.home_q))
     ball = T[:3, 3] + 0.03 * T[:3, 2] + np.random.default_rng(1).uniform(-0.03, 0.03, (3000, 3))
     cloud = np.vstack([scene.cloud.points, ball.astype(np.float32)])
     with pytest.raises(RemoteError) as info:

@@ -10,7 +10,7 @@ from stairgrasp.adapters.stair2.world import SimWorld
 from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.perception.service import build
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.runtime import Caller, NodeConfig, RemoteError
+from stairgrasp.services.runtime import BuildContext, Caller, NodeConfig, RemoteError
 
 from test_runtime import wait_instances
 
@@ -24,7 +24,7 @@ def frame() -> p.SensorFrame:
 
 @pytest.fixture
 def perception(embedded_session, tmp_path):
-    with build(embedded_session, "p1", NodeConfig(), Recorder(tmp_path, strict=True)), \
+    with build(BuildContext(embedded_session, "p1", NodeConfig(), Recorder(tmp_path, strict=True))), \
             Caller(embedded_session) as caller:
         wait_instances(caller, "perception", {"p1"})
         yield caller

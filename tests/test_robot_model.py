@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 import stairgrasp.services.robot_model as rm
-from stairgrasp.adapters.hand import HandModel
+from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model import IKConfig, RobotModel, RobotModelError, obstacle_from_points, solve_ik
 
 DATA = Path(__file__).parent / "data"

@@ -16,7 +16,7 @@ import pytest
 from stairgrasp import protocol as p
 from stairgrasp.services.echo import build as build_echo
 from stairgrasp.services.recorder import Recorder
-from stairgrasp.services.runtime import Caller, NodeConfig, RemoteError, Service, Verb
+from stairgrasp.services.runtime import BuildContext, Caller, NodeConfig, RemoteError, Service, Verb
 
 
 def wait_instances(caller: Caller, service: str, want: set[str], timeout: float = 20.0) -> None:
@@ -108,7 +108,7 @@ def test_handler_exception_becomes_internal_error_embedded(embedded_session):
 
 def test_a_full_queue_answers_unavailable(embedded_session):
     config = NodeConfig(mode="embedded", workers=1, max_queue=1)
-    with build_echo(embedded_session, "q1", config, Recorder(None)), Caller(embedded_session) as caller:
+    with build_echo(BuildContext(embedded_session, "q1", config, Recorder(None))), Caller(embedded_session) as caller:
         wait_instances(caller, "echo", {"q1"})
         codes: list = []
 
@@ -129,7 +129,8 @@ def test_a_full_queue_answers_unavailable(embedded_session):
 
 def test_recorder_writes_one_recording_per_request(embedded_session, tmp_path):
     config = NodeConfig(mode="embedded")
-    with build_echo(embedded_session, "r1", config, Recorder(tmp_path, strict=True)), Caller(embedded_session) as c:
+    with build_echo(BuildContext(embedded_session, "r1", config, Recorder(tmp_path, strict=True))), \
+            Caller(embedded_session) as c:
         wait_instances(c, "echo", {"r1"})
         c.call("echo", "echo", p.Echo(text="recorded"), request_id="req-42")
     rrd = tmp_path / "req-42" / "echo-r1.rrd"

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
-from stairgrasp.adapters.hand import HandModel, Sphere
+from stairgrasp.services.robot_model.hand import HandModel, Sphere
 from stairgrasp.services.selection import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, CloudIndex, FeatureConfig,
                                            HandGeometry, SelectionError, compute_features, feature_names)
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from stairgrasp.adapters.hand import Sphere
+from stairgrasp.services.robot_model.hand import Sphere
 from stairgrasp.services.selection import (FEATURE_NAMES, MODEL_VERSION, HandGeometry, SelectionError,
                                            compute_features, cross_validate, load_model, save_model, score, train)
 

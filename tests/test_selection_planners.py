@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import stairgrasp.services.selection as selection
-from stairgrasp.adapters.hand import Sphere
+from stairgrasp.services.robot_model.hand import Sphere
 from stairgrasp.services.selection import (ComponentwiseConfig, HandGeometry, OrthogonalConfig, SelectionError,
                                            best_component, componentwise_grasps, line_models, orthogonal_grasps,
                                            principal_axes, random_choice, random_ranking, stack_poses)

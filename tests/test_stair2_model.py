@@ -14,7 +14,8 @@ import pinocchio as pin
 import pytest
 
 from stairgrasp.adapters import registry
-from stairgrasp.adapters.registry import RobotEntry, UnknownRobotError, get_robot, list_robots
+from stairgrasp.adapters.registry import UnknownRobotError, get_robot, list_robots
+from stairgrasp.services.robot_model.entry import RobotEntry, RobotEntryError
 from stairgrasp.adapters.stair2 import robot as stair2_robot
 from stairgrasp.adapters.stair2.dh import DHError, dh_fk
 from stairgrasp.adapters.stair2.hand_control import set_hand
@@ -282,7 +283,7 @@ def test_registry_rules():
         get_robot("nope")
     with pytest.raises(dataclasses.FrozenInstanceError):
         STAIR2.name = "x"  # type: ignore[misc]
-    with pytest.raises(registry.RobotRegistryError):
+    with pytest.raises(RobotEntryError):
         dataclasses.replace(STAIR2, home_q=(0.0,) * 6)
     for module in (registry, stair2_robot, robot_cli, importlib.import_module("stairgrasp.adapters.stair2")):
         for attr in module.__all__:

@@ -11,8 +11,8 @@ import pathlib
 
 import numpy as np
 
-from stairgrasp.adapters.hand import HandModel, Sphere
-from stairgrasp.adapters.registry import RobotEntry
+from stairgrasp.services.robot_model.hand import HandModel, Sphere
+from stairgrasp.services.robot_model.entry import RobotEntry
 
 __all__ = [
     "BARRETT_HAND",

@@ -11,25 +11,38 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from stairgrasp import protocol as p
 from stairgrasp.services.convert import frame_to_wire
-from stairgrasp.services.recorder import Recorder
 from stairgrasp.services.robots import describe_entry
-from stairgrasp.services.runtime import CallContext, NodeConfig, Service, Verb
+from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
 
 from .robot import STAIR2
 from .scene import SceneError, list_scenes, load_scene, scene_from_dict
 from .trials import Grasp, JointTrajectory, TrialConfig, TrialError, run_trial
 from .world import SimWorld
 
-__all__ = ["SimAdapter", "build", "DEFAULT_SCENE"]
+__all__ = ["CONFIG", "SimAdapter", "SimAdapterConfig", "build", "DEFAULT_SCENE"]
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENE = "table_box"
+
+
+@dataclass(frozen=True)
+class SimAdapterConfig:
+    """The simulated robot's component config: the scene it starts in (a name or a scene file), the
+    placement / camera-noise seed, and how a trial runs."""
+
+    scene: str = DEFAULT_SCENE
+    seed: int = 0
+    trial: TrialConfig = field(default_factory=TrialConfig)
+
+
+CONFIG = SimAdapterConfig
 
 
 class SimAdapter:
@@ -134,14 +147,13 @@ class _AdapterService(Service):
         self.adapter.close()
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder, scene: str = DEFAULT_SCENE,
-          seed: int = 0) -> Service:
-    """The adapter service; its instance key is the robot's name whatever ``instance`` says."""
-    adapter = SimAdapter(scene, seed)
+def build(ctx: BuildContext, config: SimAdapterConfig = SimAdapterConfig()) -> Service:
+    """The adapter service; its instance key is the robot's name whatever ``ctx.instance`` says."""
+    adapter = SimAdapter(config.scene, config.seed, config.trial)
     verbs = [Verb("capture", p.CaptureRequest, adapter.capture), Verb("state", p.CaptureRequest, adapter.state),
              Verb("execute", p.ExecuteRequest, adapter.execute), Verb("describe", p.DescribeRequest,
                                                                       adapter.describe),
              Verb("reset", p.ResetRequest, adapter.reset)]
-    return _AdapterService(adapter, session, "adapter", adapter.entry.name, verbs, workers=max(2, config.workers),
-                           max_queue=config.max_queue, recorder=recorder,
+    return _AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
+                           workers=max(2, ctx.node.workers), max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                            model_hashes={"robot": adapter.description.hash[:16]})

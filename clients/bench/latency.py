@@ -33,7 +33,7 @@ def rss_mib(pid: int) -> float:
 def run(options: BenchOptions) -> dict:
     from stairgrasp.clients.client import GraspClient, GraspError
     from stairgrasp.clients.demo import wait_for_services
-    from stairgrasp.services.registry import DEFAULT_SERVICES
+    from stairgrasp.clients.wiring import DEFAULT_SERVICES
 
     n = options.trials or 200
     cmd = [sys.executable, "-m", "stairgrasp.clients.cli"]

@@ -97,25 +97,20 @@ class BenchWorker:
         self._stack = ExitStack()
 
     def __enter__(self) -> "BenchWorker":
-        from stairgrasp.adapters.stair2.service import build as build_adapter
         from stairgrasp.clients.client import GraspClient
         from stairgrasp.clients.demo import wait_for_services
+        from stairgrasp.clients.wiring import DEFAULT_SERVICES, embedded_services
         from stairgrasp.services.recorder import Recorder
-        from stairgrasp.services.registry import DEFAULT_SERVICES, get_service
         from stairgrasp.services.runtime import NodeConfig, open_session
+        from stairgrasp.services.selection.service import SelectionServiceConfig
 
         config = NodeConfig(mode="embedded", workers=2)
-        recorder = Recorder(None)
+        configs = {} if self.selection_model is None else {
+            "selection": SelectionServiceConfig(model=Path(self.selection_model))}
         try:
             session = self._stack.enter_context(open_session(config))
-            for name in DEFAULT_SERVICES:  # as clients/demo.embedded_services, keeping the adapter at hand
-                if name == "adapter":
-                    self.adapter_service = self._stack.enter_context(build_adapter(session, self.robot, config,
-                                                                                   recorder))
-                elif name == "selection" and self.selection_model is not None:
-                    self._stack.enter_context(_selection_service(session, config, recorder, self.selection_model))
-                else:
-                    self._stack.enter_context(get_service(name).builder()(session, "bench", config, recorder))
+            started = embedded_services(self._stack, session, config, Recorder(None), configs, instance="bench")
+            self.adapter_service = started[list(DEFAULT_SERVICES).index("adapter")]
             self.client = self._stack.enter_context(GraspClient(session=session))
             wait_for_services(self.client.caller, tuple(DEFAULT_SERVICES), timeout=120.0)
         except BaseException:
@@ -272,20 +267,6 @@ class BenchWorker:
                    stage_ms=attempts[0]["stage_ms"] if attempts else {},
                    total_ms=attempts[0].get("total_ms") if attempts else None)
         return out
-
-
-def _selection_service(session: Any, config: Any, recorder: Any, model_path: str) -> Any:
-    """The selection service with a model file other than the shipped one (``--selection-model``)."""
-    from stairgrasp import protocol as p
-    from stairgrasp.services.robots import RobotCache
-    from stairgrasp.services.runtime import Caller, Service, Verb
-    from stairgrasp.services.selection.service import SelectionHandler
-
-    handler = SelectionHandler(RobotCache(Caller(session)), model_path=Path(model_path))
-    return Service(session, "selection", "bench", [Verb("score", p.ScoreRequest, handler.score),
-                                                   Verb("propose", p.ProposeRequest, handler.propose)],
-                   workers=config.workers, max_queue=config.max_queue, recorder=recorder,
-                   model_hashes={"selection": handler.model_hash})
 
 
 # ----------------------------------------------------------------------------------------------------------

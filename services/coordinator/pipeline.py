@@ -18,6 +18,7 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
+from ..robots import RobotCache
 from ..runtime import Caller, RemoteError
 
 __all__ = ["PipelineConfig", "Pipeline", "RequestState"]
@@ -51,9 +52,11 @@ Publish = Callable[[p.Progress], None]
 class Pipeline:
     """Runs requests; thread-safe (one ``Caller`` shared by the coordinator's workers)."""
 
-    def __init__(self, caller: Caller, config: PipelineConfig = PipelineConfig()) -> None:
+    def __init__(self, caller: Caller, config: PipelineConfig = PipelineConfig(),
+                 robots: RobotCache | None = None) -> None:
         self.caller = caller
         self.config = config
+        self.robots = robots if robots is not None else RobotCache(caller)  # descriptions only, no models
 
     # --- helpers --------------------------------------------------------------------------------------------
     def _left(self, state: RequestState, budget: float) -> float:
@@ -233,12 +236,10 @@ class Pipeline:
 
     def _home_state(self, robot: str, candidates: p.Candidates) -> p.RobotState:
         """No adapter: plan from the robot's home pose (hand open), from its description."""
-        from ..robots import local_description
-
-        desc = local_description(robot)
-        if desc is None:
-            raise p.ProtocolError(p.ErrorCode.UNKNOWN_ROBOT, f"robot {robot!r} has no adapter and no built-in "
-                                  "description", stage="plan")
+        try:
+            desc = self.robots.description(robot)
+        except p.ProtocolError as e:
+            raise p.ProtocolError(e.code, e.message, e.details, stage="plan") from None
         n_arm = len(desc.arm_joints)
         q = np.zeros(len(candidates.joint_names))
         q[:n_arm] = desc.home_q

@@ -5,25 +5,30 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import replace
 from typing import Any
 
 from stairgrasp import protocol as p
 
-from ..recorder import Recorder
-from ..runtime import CallContext, Caller, NodeConfig, Service, Verb
+from ..robots import RobotCache
+from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from .pipeline import Pipeline, PipelineConfig, RequestState
 
-__all__ = ["Coordinator", "build"]
+__all__ = ["CONFIG", "Coordinator", "build"]
 
 log = logging.getLogger(__name__)
+
+
+CONFIG = PipelineConfig
 
 
 class Coordinator:
     """Holds the in-flight requests (for cancel) and publishes progress."""
 
-    def __init__(self, session: Any, caller: Caller, config: PipelineConfig = PipelineConfig()) -> None:
+    def __init__(self, session: Any, caller: Caller, config: PipelineConfig = PipelineConfig(),
+                 robots: RobotCache | None = None) -> None:
         self.session = session
-        self.pipeline = Pipeline(caller, config)
+        self.pipeline = Pipeline(caller, config, robots)
         self._requests: dict[str, RequestState] = {}
         self._lock = threading.Lock()
 
@@ -65,12 +70,14 @@ class Coordinator:
         return p.Ack(ok=True, message=f"request {request.request_id} will stop at its next stage")
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    caller = Caller(session)
-    coordinator = Coordinator(session, caller, PipelineConfig(execute_allowed=config.execute_allowed))
+def build(ctx: BuildContext, config: PipelineConfig = PipelineConfig()) -> Service:
+    caller = Caller(ctx.session)
+    # execution is allowed only where both the node and the component config allow it
+    config = replace(config, execute_allowed=config.execute_allowed and ctx.node.execute_allowed)
+    coordinator = Coordinator(ctx.session, caller, config, RobotCache(caller, ctx.builtin_robots))
     # cancel must be served while grasps run: at least two workers
-    return Service(session, "coordinator", instance,
+    return Service(ctx.session, "coordinator", ctx.instance,
                    [Verb("grasp", p.GraspRequest, coordinator.grasp), Verb("cancel", p.CancelRequest,
                                                                             coordinator.cancel)],
-                   workers=max(2, config.workers), max_queue=config.max_queue, recorder=recorder,
+                   workers=max(2, ctx.node.workers), max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                    closers=[caller.close])

@@ -4,21 +4,22 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from typing import Any
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from stairgrasp import protocol as p
 
 from ..convert import intrinsics_to_K, pose_to_matrix
-from ..recorder import Recorder
-from ..runtime import CallContext, NodeConfig, Service, Verb
-from .classifier import SHIPPED_MODEL_PATH
+from ..runtime import BuildContext, CallContext, Service, Verb
+from .classifier import SHIPPED_MODEL_PATH, load_model
 from .cloud import Workspace
-from .core import PerceptionConfig, SceneResult, default_model, perceive, perceive_points
+from .core import PerceptionConfig, SceneResult, perceive, perceive_points
+from .features import FeatureConfig
 from .errors import PerceptionError
 
-__all__ = ["PerceptionHandler", "build", "virtual_camera", "scene_to_wire"]
+__all__ = ["CONFIG", "PerceptionHandler", "PerceptionServiceConfig", "build", "virtual_camera", "scene_to_wire"]
 
 log = logging.getLogger(__name__)
 
@@ -82,11 +83,24 @@ def scene_to_wire(result: SceneResult, model_hash: str) -> p.Scene:
                    grasp_segments=np.asarray(g.segment_ids, np.int32), model_hash=model_hash)
 
 
+@dataclass(frozen=True)
+class PerceptionServiceConfig:
+    """The perception service's component config: the core's settings and the grasp-point model file
+    (None = the shipped model, ``stairgrasp train perception`` rebuilds it)."""
+
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    model: Path | None = None
+
+
+CONFIG = PerceptionServiceConfig
+
+
 class PerceptionHandler:
-    def __init__(self, config: PerceptionConfig = PerceptionConfig()) -> None:
-        self.config = config
-        self.model = default_model()
-        self.model_hash = hashlib.sha256(SHIPPED_MODEL_PATH.read_bytes()).hexdigest()
+    def __init__(self, config: PerceptionServiceConfig = PerceptionServiceConfig()) -> None:
+        self.config = config.perception
+        path = SHIPPED_MODEL_PATH if config.model is None else Path(config.model)
+        self.model = load_model(path, feature_names=FeatureConfig().names)
+        self.model_hash = hashlib.sha256(path.read_bytes()).hexdigest()
 
     def perceive(self, request: p.PerceiveRequest, ctx: CallContext) -> p.Scene:
         workspace = None if request.workspace is None else Workspace(np.array(request.workspace.lo),
@@ -141,8 +155,8 @@ class PerceptionHandler:
             ctx.log.scalar(f"timings/perceive/{stage}", ms)
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    handler = PerceptionHandler()
-    return Service(session, "perception", instance, [Verb("perceive", p.PerceiveRequest, handler.perceive)],
-                   workers=config.workers, max_queue=config.max_queue, recorder=recorder,
+def build(ctx: BuildContext, config: PerceptionServiceConfig = PerceptionServiceConfig()) -> Service:
+    handler = PerceptionHandler(config)
+    return Service(ctx.session, "perception", ctx.instance, [Verb("perceive", p.PerceiveRequest, handler.perceive)],
+                   workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                    model_hashes={"grasp_points": handler.model_hash})

@@ -13,16 +13,15 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
-from ..recorder import Recorder
 from ..robots import RobotCache
-from ..runtime import CallContext, Caller, NodeConfig, Service, Verb
+from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from ..search.result import Candidate
 from .config import PlanningConfig
 from .errors import NoPathError, PlanningError
 from .plan import GraspPlanner
 from .scene import PlanningScene
 
-__all__ = ["PlanningHandler", "build", "wire_candidates"]
+__all__ = ["CONFIG", "PlanningHandler", "build", "wire_candidates"]
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +35,9 @@ def wire_candidates(c: p.Candidates, order: np.ndarray, n_arm: int) -> list[Cand
                              spread=c.spreads[int(c.spread[i])], opening=float(c.opening[i]),
                              point_index=int(c.source_point[i]), yaw=0.0, pitch=0.0, roll=float(q[n_arm - 1])))
     return out
+
+
+CONFIG = PlanningConfig
 
 
 class PlanningHandler:
@@ -132,8 +134,9 @@ class PlanningHandler:
         ctx.log.points("world/planned_palm_path", np.array(palm), colors=[0, 200, 255], radii=0.004)
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    caller = Caller(session)
-    handler = PlanningHandler(RobotCache(caller))
-    return Service(session, "planning", instance, [Verb("plan", p.PlanRequest, handler.plan)],
-                   workers=config.workers, max_queue=config.max_queue, recorder=recorder, closers=[caller.close])
+def build(ctx: BuildContext, config: PlanningConfig = PlanningConfig()) -> Service:
+    caller = Caller(ctx.session)
+    handler = PlanningHandler(RobotCache(caller, ctx.builtin_robots), config)
+    return Service(ctx.session, "planning", ctx.instance, [Verb("plan", p.PlanRequest, handler.plan)],
+                   workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
+                   closers=[caller.close])

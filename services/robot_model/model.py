@@ -36,7 +36,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from stairgrasp.adapters.hand import HandModel
+from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
 from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid

@@ -22,7 +22,7 @@ class _NodeFile(BaseModel):
     """The file format of ``--config``; see deploy/*.json."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
-    mode: Mode = "peer"
+    mode: Mode = "client"
     connect: Annotated[list[Annotated[str, Field(max_length=256)]], Field(max_length=32)] = []
     listen: Annotated[list[Annotated[str, Field(max_length=256)]], Field(max_length=32)] = []
     instance: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")] | None = None
@@ -32,15 +32,19 @@ class _NodeFile(BaseModel):
     viewer: str | None = None
     execute_allowed: bool = True
     zenoh: dict[str, Any] = {}  # raw zenoh settings, key path -> JSON value (e.g. {"transport/...": ...})
+    # component configs per service name, read by stairgrasp.clients.wiring.load_service_configs
+    services: dict[str, dict[str, Any]] = {}
 
 
 @dataclass(frozen=True)
 class NodeConfig:
     """How to open the Zenoh session of this process and serve its services.
 
-    ``embedded``: an in-process peer with no listener and no scouting (demo, most tests); ``peer``/``client``:
-    join a network through ``connect`` (multicast scouting is always off: endpoints are explicit);
-    ``router``: a Python session in router mode, listening on ``listen``.
+    ``embedded``: an in-process peer with no listener and no scouting (demo, most tests); ``client``: join the
+    network through the router(s) in ``connect`` (what services and clients do: every service a client of
+    its host's router); ``peer``: mesh with other peers, which needs a ``listen`` endpoint they can reach;
+    ``router``: a Python session in router mode, listening on ``listen``. Multicast scouting is always off:
+    endpoints are explicit.
     """
 
     mode: Mode = "embedded"
@@ -98,7 +102,7 @@ def load_node_config(path: str | Path | None, **overrides: Any) -> NodeConfig:
         except ValidationError as e:
             first = e.errors()[0]
             raise ConfigError(f"config file {p}: {'.'.join(map(str, first['loc']))}: {first['msg']}") from None
-        data = parsed.model_dump()
+        data = parsed.model_dump(exclude={"services"})
         data["connect"] = tuple(data["connect"])
         data["listen"] = tuple(data["listen"])
         data["zenoh"] = tuple((k, json.dumps(v)) for k, v in data["zenoh"].items())

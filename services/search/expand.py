@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stairgrasp.adapters.hand import HandModel
+from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
 from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints

@@ -11,17 +11,16 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
-from ..recorder import Recorder
 from ..robot_model import obstacle_from_points
 from ..robots import RobotCache
-from ..runtime import CallContext, Caller, NodeConfig, Service, Verb
+from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from ..targets import candidates_to_wire, resolve_target
 from .config import SearchConfig, SearchConstraints
 from .errors import SearchError
 from .expand import expand
 from .result import Funnel, SearchResult
 
-__all__ = ["SearchHandler", "build", "funnel_to_wire", "result_to_wire"]
+__all__ = ["CONFIG", "SearchHandler", "build", "funnel_to_wire", "result_to_wire"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +57,9 @@ def result_to_wire(robot: str, model: Any, result: SearchResult, ms_occupancy: f
     return candidates_to_wire(robot, joint_names, spreads, q, T, [spreads.index(x.spread) for x in c],
                               [x.opening for x in c], [x.point_index for x in c],
                               funnel_to_wire(result.funnel, len(spreads), ms_occupancy))
+
+
+CONFIG = SearchConfig
 
 
 class SearchHandler:
@@ -98,8 +100,9 @@ class SearchHandler:
             ctx.log.scalar(f"timings/search/{stage.name}", stage.ms)
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    caller = Caller(session)
-    handler = SearchHandler(RobotCache(caller))
-    return Service(session, "search", instance, [Verb("expand", p.ExpandRequest, handler.expand)],
-                   workers=config.workers, max_queue=config.max_queue, recorder=recorder, closers=[caller.close])
+def build(ctx: BuildContext, config: SearchConfig = SearchConfig()) -> Service:
+    caller = Caller(ctx.session)
+    handler = SearchHandler(RobotCache(caller, ctx.builtin_robots), config)
+    return Service(ctx.session, "search", ctx.instance, [Verb("expand", p.ExpandRequest, handler.expand)],
+                   workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
+                   closers=[caller.close])

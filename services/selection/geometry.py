@@ -1,4 +1,4 @@
-"""The few hand numbers the selection core needs, taken from a :class:`~stairgrasp.adapters.hand.HandModel`.
+"""The few hand numbers the selection core needs, taken from a :class:`~stairgrasp.services.robot_model.hand.HandModel`.
 
 Palm frame (seed 000 section 5.2, DESIGN.md conventions): z = out (approach), x = horizontal (the closing
 direction across the hand), y = vertical. "Extension" is the coordinate along out from the palm, "height" the
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stairgrasp.adapters.hand import HandModel, Sphere
+from stairgrasp.services.robot_model.hand import HandModel, Sphere
 
 from .errors import SelectionError
 

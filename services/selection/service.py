@@ -6,7 +6,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -14,10 +14,9 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
-from ..recorder import Recorder
 from ..robot_model import obstacle_from_points
 from ..robots import RobotCache
-from ..runtime import CallContext, Caller, NodeConfig, Service, Verb
+from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from ..search.pose import configure_poses
 from ..search.service import result_to_wire
 from ..targets import resolve_target
@@ -28,10 +27,22 @@ from .geometry import HandGeometry
 from .model import load_model, score
 from .orthogonal import OrthogonalConfig, orthogonal_grasps, stack_poses
 
-__all__ = ["SHIPPED_MODEL_PATH", "SelectionHandler", "build"]
+__all__ = ["CONFIG", "SHIPPED_MODEL_PATH", "SelectionHandler", "SelectionServiceConfig", "build"]
 
 log = logging.getLogger(__name__)
 SHIPPED_MODEL_PATH = Path(__file__).parent / "model" / "selection.json"
+
+
+@dataclass(frozen=True)
+class SelectionServiceConfig:
+    """The selection service's component config: the model file (None = the shipped one, rebuilt by
+    ``stairgrasp train selection``) and the feature settings it was trained with."""
+
+    model: Path | None = None
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+
+
+CONFIG = SelectionServiceConfig
 
 
 class SelectionHandler:
@@ -104,10 +115,11 @@ class SelectionHandler:
         return result_to_wire(request.robot, robot.model, result, ms_occupancy)
 
 
-def build(session: Any, instance: str, config: NodeConfig, recorder: Recorder) -> Service:
-    caller = Caller(session)
-    handler = SelectionHandler(RobotCache(caller))
-    return Service(session, "selection", instance,
+def build(ctx: BuildContext, config: SelectionServiceConfig = SelectionServiceConfig()) -> Service:
+    caller = Caller(ctx.session)
+    handler = SelectionHandler(RobotCache(caller, ctx.builtin_robots),
+                               SHIPPED_MODEL_PATH if config.model is None else Path(config.model), config.features)
+    return Service(ctx.session, "selection", ctx.instance,
                    [Verb("score", p.ScoreRequest, handler.score), Verb("propose", p.ProposeRequest, handler.propose)],
-                   workers=config.workers, max_queue=config.max_queue, recorder=recorder,
+                   workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                    model_hashes={"selection": handler.model_hash}, closers=[caller.close])
