@@ -1,4 +1,9 @@
-"""Rewrite pyproject.toml's [tool.setuptools] packages list from the package folders (run after adding one)."""
+"""Rewrite pyproject.toml's [tool.setuptools] packages list from the package folders (run after adding one).
+
+Every folder below a top-level folder is listed: code packages (with ``__init__.py``) and data folders
+(``model/``, ``scenes/``: importable as namespace packages, so setuptools warns unless they are listed; their
+files are shipped by ``[tool.setuptools.package-data]``).
+"""
 
 import re
 from pathlib import Path
@@ -8,8 +13,13 @@ TOP = {"protocol": "stairgrasp.protocol", "services": "stairgrasp.services", "ad
        "clients": "stairgrasp.clients"}
 names = []
 for folder, dotted in TOP.items():
-    for init in sorted((ROOT / folder).rglob("__init__.py")):
-        rel = init.parent.relative_to(ROOT / folder)
+    dirs = [ROOT / folder, *(d for d in (ROOT / folder).rglob("*") if d.is_dir())]
+    for d in sorted(dirs):
+        rel = d.relative_to(ROOT / folder)
+        if any(part == "__pycache__" or part.startswith(".") or part.endswith(".egg-info") for part in rel.parts):
+            continue
+        if not any(f.is_file() for f in d.iterdir()):
+            continue
         names.append(".".join([dotted, *rel.parts]) if rel.parts else dotted)
 text = (ROOT / "pyproject.toml").read_text()
 block = "packages = [\n" + "".join(f'    "{n}",\n' for n in names) + "]"

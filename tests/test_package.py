@@ -25,9 +25,22 @@ def package_dirs() -> list[str]:
     return out
 
 
+def data_dirs() -> list[str]:
+    """Folders of shipped data inside the packages (model/, scenes/): listed too, or setuptools warns."""
+    out = []
+    for folder, dotted in TOP.items():
+        for d in sorted(p for p in (ROOT / folder).rglob("*") if p.is_dir()):
+            rel = d.relative_to(ROOT / folder)
+            if "__pycache__" in rel.parts or (d / "__init__.py").exists():
+                continue
+            if any(f.is_file() for f in d.iterdir()):
+                out.append(".".join([dotted, *rel.parts]))
+    return out
+
+
 def test_every_package_folder_is_in_the_distribution():
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    assert set(package_dirs()) == listed
+    assert set(package_dirs()) | set(data_dirs()) == listed
 
 
 @pytest.mark.parametrize("module", package_dirs())
