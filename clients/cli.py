@@ -125,9 +125,36 @@ def _add_optional(sub: argparse._SubParsersAction) -> None:
         mod.add_parser(sub)
 
 
+# options whose value may be a list of numbers that starts with a minus sign (``--q -0.5,1.0``)
+NUMERIC_LIST_OPTIONS = ("--q",)
+
+
+def _is_number_list(text: str) -> bool:
+    try:
+        return all(part.strip() != "" and float(part) == float(part) for part in text.split(","))
+    except ValueError:
+        return False
+
+
+def join_numeric_values(argv: list[str]) -> list[str]:
+    """``--q -0.5,1`` -> ``--q=-0.5,1``: argparse reads a value that starts with ``-`` and is not one plain
+    number as an option, so a joint vector whose first angle is negative would be refused."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in NUMERIC_LIST_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and _is_number_list(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_numeric_values(list(sys.argv[1:] if argv is None else argv)))
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:

@@ -23,7 +23,7 @@ from stairgrasp import protocol as p
 from stairgrasp.adapters.registry import UnknownRobotError, get_robot
 from stairgrasp.services.recorder import Recorder
 from stairgrasp.services.robots import describe_entry
-from stairgrasp.services.runtime import BuildContext, ConfigError, NodeConfig
+from stairgrasp.services.runtime import BuildContext, ConfigError, NodeConfig, config_hash
 from stairgrasp.services.runtime.dataclass_io import dataclass_from_json
 
 __all__ = ["ServiceEntry", "SERVICES", "DEFAULT_SERVICES", "get_service", "builtin_robots", "build_service",
@@ -92,7 +92,10 @@ def build_service(name: str, session: Any, instance: str, node: NodeConfig, reco
     if config is not None and not isinstance(config, module.CONFIG):
         raise ConfigError(f"service {name!r} takes a {module.CONFIG.__name__}, got {type(config).__name__}")
     ctx = BuildContext(session, instance, node, recorder, builtin_robots)
-    return module.build(ctx) if config is None else module.build(ctx, config)
+    service = module.build(ctx) if config is None else module.build(ctx, config)
+    # health says which component config a worker runs (the same hash on every worker of one deployment)
+    service.config_hash = config_hash(config if config is not None else module.CONFIG())
+    return service
 
 
 def start_services(stack: ExitStack, session: Any, names: list[str] | tuple[str, ...], node: NodeConfig,

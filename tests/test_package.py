@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import json
 import re
 import subprocess
 import sys
@@ -85,3 +86,15 @@ def test_cli_rejects_bad_input_with_a_clear_error(tmp_path):
     assert out.returncode == 2 and "surprise" in out.stderr
     out = cli("serve", "echo", "--connect", "not-an-endpoint")
     assert out.returncode == 2 and "endpoint" in out.stderr
+
+
+def test_robot_fk_takes_negative_joint_values_as_typed():
+    """`--q -0.5,1,...` as a user types it: argparse alone would read the vector as an unknown option."""
+    out = cli("robot", "fk", "stair2", "--q", "-0.5,1,0,1.5,0,0.3,0", "--json")
+    assert out.returncode == 0, out.stderr
+    reply = json.loads(out.stdout)
+    assert reply["robot"] == "stair2" and len(reply["T_base_frame"]) == 4
+    out = cli("robot", "fk", "stair2", "--q", "-0.5,1")
+    assert out.returncode == 2 and "needs 7 values" in out.stderr
+    out = cli("robot", "fk", "stair2", "--q", "-x")
+    assert out.returncode == 2 and "Traceback" not in out.stderr

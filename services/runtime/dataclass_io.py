@@ -39,9 +39,9 @@ def _is_dataclass_type(annotation: Any) -> bool:
     return isinstance(annotation, type) and dataclasses.is_dataclass(annotation)
 
 
-def _value(annotation: Any, raw: Any, where: str) -> Any:
+def _value(annotation: Any, raw: Any, where: str, base: Any = None) -> Any:
     if _is_dataclass_type(annotation):
-        return dataclass_from_json(annotation, raw, where)
+        return dataclass_from_json(annotation, raw, where, base if isinstance(base, annotation) else None)
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType) and raw is not None:
@@ -64,8 +64,10 @@ def _value(annotation: Any, raw: Any, where: str) -> Any:
         raise ConfigError(f"{where}{loc}: {first['msg']} (got {raw!r})") from None
 
 
-def dataclass_from_json(cls: type, data: Any, where: str = "") -> Any:
-    """An instance of the dataclass ``cls`` with the fields ``data`` (a JSON object) sets; defaults elsewhere."""
+def dataclass_from_json(cls: type, data: Any, where: str = "", base: Any = None) -> Any:
+    """An instance of the dataclass ``cls`` with the fields ``data`` (a JSON object) sets, the others as in
+    ``base`` (default: ``cls()``). A nested object changes only the nested fields it names: ``{"ik":
+    {"max_solutions": 2}}`` keeps the rest of the default ``ik``."""
     where = where or cls.__name__
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: an object of {cls.__name__} fields is expected, got {type(data).__name__}")
@@ -75,9 +77,14 @@ def dataclass_from_json(cls: type, data: Any, where: str = "") -> Any:
         raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}; {cls.__name__} has "
                           f"{', '.join(sorted(names))}")
     hints = _hints(cls)
-    values = {k: _value(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+    if base is None:
+        try:
+            base = cls()
+        except TypeError:  # a dataclass without defaults for every field: the document must name them
+            base = None
+    values = {k: _value(hints[k], v, f"{where}.{k}", getattr(base, k, None)) for k, v in data.items()}
     try:
-        return cls(**values)
+        return cls(**values) if base is None else dataclasses.replace(base, **values)
     except (ValueError, TypeError) as e:
         raise ConfigError(f"{where}: {e}") from None
 
