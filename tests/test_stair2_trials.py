@@ -149,7 +149,7 @@ def test_inputs_are_validated(world: SimWorld) -> None:
     elsewhere = JointTrajectory(np.array([0.0, 5.0]), np.stack([q, q]))
     with pytest.raises(TrialError, match="must start at the arm's current configuration"):
         run_trial(world, Grasp(q), fast=False, trajectory=elsewhere)
-    with pytest.raises(TrialError, match="positive finite"):
+    with pytest.raises(TrialError, match="TrialConfig.lift_s must be positive"):
         TrialConfig(lift_s=0.0)
 
 

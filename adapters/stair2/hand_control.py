@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from stairgrasp.adapters.stair2.robot import BARRETT_HAND, OUTER_COUPLING, STAIR2_HAND_LIMITS
+from stairgrasp.services.validation import require_at_least, require_positive
 
 __all__ = [
     "FINGERS",
@@ -99,12 +100,9 @@ class HandControlConfig:
     couple_tol: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("close_speed", "outer_speed", "open_speed", "stall_lag", "couple_tol"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise HandControlError(f"{name} must be a positive finite number, got {v}")
-        if self.stall_steps < 1:
-            raise HandControlError(f"stall_steps must be >= 1, got {self.stall_steps}")
+        require_positive(self, ("close_speed", "outer_speed", "open_speed", "stall_lag", "couple_tol"),
+                         HandControlError)
+        require_at_least(self, ("stall_steps",), 1, HandControlError)
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:

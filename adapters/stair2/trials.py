@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from stairgrasp.services.validation import require_at_least, require_non_negative, require_positive
+
 from .hand_control import HandController, HandControlConfig, set_hand
 from .robot import BARRETT_HAND
 from .world import SimWorld
@@ -93,17 +95,11 @@ class TrialConfig:
     hand: HandControlConfig = field(default_factory=HandControlConfig)
 
     def __post_init__(self) -> None:
-        for name in ("approach_distance", "approach_speed", "close_timeout_s", "lift_height", "lift_s",
-                     "shake_hz", "min_clearance", "damping", "max_joint_speed"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise TrialError(f"{name} must be a positive finite number, got {v}")
-        for name in ("hold_s", "fast_hold_s", "shake_s", "shake_roll", "shake_sway", "settle_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise TrialError(f"{name} must be a finite number >= 0, got {v}")
-        if self.control_every < 1:
-            raise TrialError(f"control_every must be >= 1, got {self.control_every}")
+        require_positive(self, ("approach_distance", "approach_speed", "close_timeout_s", "lift_height", "lift_s",
+                                "shake_hz", "min_clearance", "damping", "max_joint_speed"), TrialError)
+        require_non_negative(self, ("hold_s", "fast_hold_s", "shake_s", "shake_roll", "shake_sway", "settle_s"),
+                             TrialError)
+        require_at_least(self, ("control_every",), 1, TrialError)
 
 
 @dataclass(frozen=True)

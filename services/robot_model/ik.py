@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.model import RobotModel
+from stairgrasp.services.validation import require_at_least, require_non_negative, require_positive
 
 __all__ = ["IKConfig", "solve_ik", "solve_ik_batch"]
 
@@ -61,15 +62,10 @@ class IKConfig:
     rng_seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("position_tolerance", "angle_tolerance", "damping", "error_damping", "rotation_weight", "max_step",
-                     "distinct_distance", "stall_ratio"):
-            if not getattr(self, name) > 0:
-                raise RobotModelError(f"IKConfig.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("max_iterations", "max_solutions", "stall_window"):
-            if getattr(self, name) < 1:
-                raise RobotModelError(f"IKConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.n_random_seeds < 0:
-            raise RobotModelError(f"IKConfig.n_random_seeds must be >= 0, got {self.n_random_seeds}")
+        require_positive(self, ("position_tolerance", "angle_tolerance", "damping", "error_damping",
+                                "rotation_weight", "max_step", "distinct_distance", "stall_ratio"), RobotModelError)
+        require_at_least(self, ("max_iterations", "max_solutions", "stall_window"), 1, RobotModelError)
+        require_non_negative(self, ("n_random_seeds",), RobotModelError)
 
 
 def _direction_errors(Z: np.ndarray, O: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
