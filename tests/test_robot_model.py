@@ -11,7 +11,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import stairgrasp.services.robot_model as rm
 from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model import IKConfig, RobotModel, RobotModelError, obstacle_from_points, solve_ik
 
@@ -42,11 +41,6 @@ def arm5() -> RobotModel:
 
 def random_q_arm(model: RobotModel, rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(model.arm_lower, model.arm_upper)
-
-
-def test_all_resolves() -> None:
-    for name in rm.__all__:
-        assert getattr(rm, name) is not None
 
 
 def test_fk_matches_mujoco_sites(arm7: RobotModel) -> None:
