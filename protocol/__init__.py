@@ -1,4 +1,8 @@
-"""stairgrasp wire protocol v1: strict message types, the binary frame, key expressions, typed errors."""
+"""stairgrasp wire protocol v1: strict message types, the binary frame, key expressions, typed errors.
+
+Layer 1 of 4 (``protocol <- services <- adapters <- clients``): wire types only, pydantic v2 models and the
+array codec; no numpy algorithms, no Zenoh sessions, nothing of the other layers.
+"""
 
 from .arrays import ALLOWED_DTYPES, ArraySpec
 from .codec import KINDS, MAX_MESSAGE_BYTES, PROTOCOL, VERSION, Decoded, Envelope, decode, encode, new_request_id
