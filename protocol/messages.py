@@ -241,21 +241,32 @@ class Candidates(WireModel):
 
 
 class Scores(WireModel):
-    """Selection's verdict: features per candidate and P(good) (seed 001)."""
+    """Selection's verdict: features per candidate, P(good) (seed 001) and the ranking.
+
+    ``order`` lists every candidate index once, best first: by P(good) (ties in candidate order) for the model
+    ranker, a seeded uniform permutation for the random one (which computes no features: ``feature_names`` is
+    empty and ``features`` has no columns).
+    """
 
     feature_names: Annotated[list[Name], Field(max_length=MAX_FEATURES)]
     features: Annotated[np.ndarray, ArraySpec(("float32",), (None, None), MAX_CANDIDATES * MAX_FEATURES)]
     p_good: Annotated[np.ndarray, ArraySpec(("float32",), (None,), MAX_CANDIDATES)]
+    order: Annotated[np.ndarray, ArraySpec(("int32",), (None,), MAX_CANDIDATES)]  # candidate indices, best first
     model_hash: Annotated[str, Field(max_length=128)] = ""
 
     @model_validator(mode="after")
     def _sizes(self) -> "Scores":
-        if self.features.shape[0] != self.p_good.shape[0]:
+        n = self.p_good.shape[0]
+        if self.features.shape[0] != n:
             raise ValueError("one feature row per score")
         if self.features.shape[1] != len(self.feature_names):
             raise ValueError("one feature column per feature name")
         if self.p_good.size and ((self.p_good < 0) | (self.p_good > 1)).any():
             raise ValueError("p_good must lie in [0, 1]")
+        if self.order.shape[0] != n:
+            raise ValueError(f"order must have one entry per score ({n})")
+        if n and not np.array_equal(np.sort(self.order), np.arange(n)):
+            raise ValueError(f"order must be a permutation of range({n}): every candidate index once")
         return self
 
 
@@ -511,9 +522,14 @@ class ExpandRequest(WireModel):
 
 
 class ScoreRequest(WireModel):
+    """Rank candidates: ``model`` scores them on the cloud's local features (seed 001); ``random`` is the
+    baseline, a permutation seeded by ``seed`` (the cloud is then not looked at)."""
+
     cloud: PointCloud
     candidates: Candidates
     robot: Name
+    ranker: Literal["model", "random"] = "model"
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
 
 
 class ProposeRequest(WireModel):

@@ -1,13 +1,25 @@
-"""Conversions at the wire edge: protocol values <-> the numpy values the cores use."""
+"""Conversions at the wire edge: protocol values <-> the numpy values and internal types the cores use.
+
+One conversion per message type, used by every service that sends or takes it: poses, intrinsics, sensor
+frames, the search funnel, and candidate batches (``Candidates`` <-> ``robot_model.candidate.Candidate``).
+"""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from stairgrasp import protocol as p
+from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 
-__all__ = ["pose_to_matrix", "matrix_to_pose", "intrinsics_to_K", "K_to_intrinsics", "frame_to_wire"]
+if TYPE_CHECKING:
+    from stairgrasp.services.robot_model import RobotModel
+
+__all__ = ["pose_to_matrix", "matrix_to_pose", "intrinsics_to_K", "K_to_intrinsics", "frame_to_wire",
+           "funnel_to_wire", "candidates_to_wire", "candidates_from_wire", "candidate_at"]
 
 
 def pose_to_matrix(pose: p.Pose) -> np.ndarray:
@@ -42,3 +54,62 @@ def frame_to_wire(depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, 
     h, w = depth.shape
     return p.SensorFrame(depth=depth, intrinsics=K_to_intrinsics(K, w, h), T_world_camera=matrix_to_pose(T_world_camera),
                          stamp=float(max(0.0, stamp)), sensor=sensor)
+
+
+def funnel_to_wire(f: Funnel, n_spreads: int, ms_occupancy: float = 0.0) -> p.Funnel:
+    """The wire funnel (stages targets, directions, arm, hand, kept) of search's counts; ``ms_occupancy`` [ms]
+    is the time spent building the scene's octree, counted in the first and the last stage."""
+    arm_ok = f.arm_configs - f.out_of_limits - f.arm_in_collision
+    targets_ok = f.targets - f.outside_workspace - f.other_segment
+    stages = [
+        p.FunnelStage(name="targets", count_in=f.targets, count_out=targets_ok,
+                      reasons={"outside_workspace": f.outside_workspace, "other_segment": f.other_segment},
+                      ms=ms_occupancy),
+        p.FunnelStage(name="directions", count_in=f.directions,
+                      count_out=max(0, f.directions - f.outside_approach_cone - f.ik_failed),
+                      reasons={"outside_approach_cone": f.outside_approach_cone, "ik_failed": f.ik_failed},
+                      ms=f.ms_ik),
+        p.FunnelStage(name="arm", count_in=f.arm_configs, count_out=max(0, arm_ok),
+                      reasons={"out_of_limits": f.out_of_limits, "arm_in_collision": f.arm_in_collision},
+                      ms=f.ms_arm_collision),
+        p.FunnelStage(name="hand", count_in=max(0, arm_ok) * n_spreads, count_out=f.kept,
+                      reasons={"no_free_opening": f.no_free_opening}, ms=f.ms_hand_collision),
+        p.FunnelStage(name="kept", count_in=f.kept, count_out=f.kept, ms=f.ms_total + ms_occupancy),
+    ]
+    return p.Funnel(stages=stages)
+
+
+def candidates_to_wire(robot: str, model: "RobotModel", candidates: Sequence[Candidate],
+                       funnel: p.Funnel = p.Funnel()) -> p.Candidates:
+    """The wire batch of candidates of ``model`` (its arm then hand joints, its hand's spreads), in order."""
+    spreads = list(model.hand.spread_names)
+    joint_names = list(model.arm_joints) + list(model.hand.joint_names)
+    n = len(candidates)
+    q = np.array([c.q for c in candidates], dtype=np.float64).reshape(n, len(joint_names))
+    T = np.array([c.T_world_palm for c in candidates], dtype=np.float64).reshape(n, 4, 4)
+    return p.Candidates(robot=robot, joint_names=joint_names, spreads=spreads, q=q, T_world_palm=T,
+                        spread=np.array([spreads.index(c.spread) for c in candidates], np.uint8).reshape(n),
+                        opening=np.array([c.opening for c in candidates], np.float32).reshape(n),
+                        source_point=np.array([c.point_index for c in candidates], np.int32).reshape(n),
+                        funnel=funnel)
+
+
+def candidates_from_wire(c: p.Candidates, n_arm: int, order: Sequence[int] | np.ndarray | None = None
+                         ) -> list[Candidate]:
+    """The candidates of a wire batch (all, or those at ``order``, in that order); the first ``n_arm`` columns
+    of ``q`` are the arm's. Every value is the wire's (float32 openings widened exactly)."""
+    rows = range(len(c)) if order is None else order
+    out = []
+    for i in rows:
+        q = np.asarray(c.q[i], np.float64)
+        out.append(Candidate(q_arm=q[:n_arm].copy(), q_hand=q[n_arm:].copy(),
+                             T_world_palm=np.array(c.T_world_palm[i], np.float64), spread=c.spreads[int(c.spread[i])],
+                             opening=float(c.opening[i]), point_index=int(c.source_point[i])))
+    return out
+
+
+def candidate_at(c: p.Candidates, i: int, score: float) -> p.Candidate:
+    """Row ``i`` of a wire batch as one wire ``Candidate``, with its score clipped into [0, 1]."""
+    return p.Candidate(q=np.asarray(c.q[i]), T_world_palm=matrix_to_pose(c.T_world_palm[i]),
+                       spread=c.spreads[int(c.spread[i])], opening=float(c.opening[i]),
+                       source_point=int(c.source_point[i]), score=min(1.0, max(0.0, score)))

@@ -1,4 +1,4 @@
-"""Request constraints at the wire edge: which segment a request's target names, and the search constraints."""
+"""Request constraints at the wire edge: which segment of a perceived scene a request's target names."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
-__all__ = ["resolve_target", "candidates_to_wire", "ordered_palm_check"]
+__all__ = ["resolve_target", "proposal_segment"]
 
 
 def resolve_target(scene: p.Scene, target: p.Target) -> int | None:
@@ -35,21 +35,14 @@ def resolve_target(scene: p.Scene, target: p.Target) -> int | None:
     return int(labels[on_objects][int(d.argmin())])
 
 
-def candidates_to_wire(robot: str, joint_names: list[str], spreads: list[str], q: np.ndarray, T: np.ndarray,
-                       spread_index: np.ndarray, opening: np.ndarray, source: np.ndarray,
-                       funnel: p.Funnel) -> p.Candidates:
-    n = q.shape[0]
-    return p.Candidates(robot=robot, joint_names=joint_names, spreads=spreads,
-                        q=np.asarray(q, np.float64).reshape(n, len(joint_names)),
-                        T_world_palm=np.asarray(T, np.float64).reshape(n, 4, 4),
-                        spread=np.asarray(spread_index, np.uint8).reshape(n),
-                        opening=np.asarray(opening, np.float32).reshape(n),
-                        source_point=np.asarray(source, np.int32).reshape(n), funnel=funnel)
-
-
-def ordered_palm_check(T: np.ndarray) -> None:
-    """Refuse palm poses whose rotation is not orthonormal (a caller-side bug made visible)."""
-    R = T[..., :3, :3]
-    err = np.abs(np.einsum("...ji,...jk->...ik", R, R) - np.eye(3)).max() if T.size else 0.0
-    if err > 1e-6:
-        raise p.ProtocolError(p.ErrorCode.INTERNAL, f"palm rotations are not orthonormal (error {err:.2e})")
+def proposal_segment(scene: p.Scene, target: p.Target) -> int:
+    """The segment a seed 002 proposal plans on: the one the target names, else the segment of the best grasp
+    point, else the largest. Raises ``no_grasp_points`` when the scene has no object segment."""
+    segment = resolve_target(scene, target)
+    if segment is not None:
+        return segment
+    if scene.grasp_segments.shape[0] and int(scene.grasp_segments[0]) >= 0:
+        return int(scene.grasp_segments[0])
+    if scene.segments:
+        return max(scene.segments, key=lambda s: s.n_points).id
+    raise p.ProtocolError(p.ErrorCode.NO_GRASP_POINTS, "the scene has no object segment", stage="propose")

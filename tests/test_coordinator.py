@@ -215,3 +215,70 @@ def test_across_processes_on_loopback(procs, router, tmp_path):
     assert reply["outcome"]["planned"] is True and reply["chosen"]["spread"] in ("power", "balanced")
     assert list((tmp_path / reply["recording_id"]).glob("*.rrd"))
     assert server.poll() is None
+
+
+# --------------------------------------------------------------------------- search proposes, selection ranks
+def test_search_serves_the_seed_002_proposals(no_adapter, table_cloud):
+    """``propose`` is a search verb (selection has none); its candidates come through search's funnel."""
+    caller = no_adapter.caller
+    scene = caller.call("perception", "perceive", p.PerceiveRequest(cloud=p.PointCloud(points=table_cloud)),
+                        expect=p.Scene)
+    for strategy in ("orthogonal", "componentwise"):
+        request = p.ProposeRequest(scene=scene, robot="stair2", strategy=strategy, seed=3)
+        cands = caller.call("search", "propose", request, expect=p.Candidates, timeout=60)
+        assert len(cands) > 0 and cands.robot == "stair2"
+        stages = {s.name: s for s in cands.funnel.stages}
+        assert stages["kept"].count_out == len(cands) and stages["targets"].count_in > 0
+        assert np.all(np.diff(cands.source_point) >= 0)  # in the strategy's order of preference
+        again = caller.call("search", "propose", request, expect=p.Candidates, timeout=60)
+        np.testing.assert_array_equal(again.q, cands.q)  # seeded
+    with pytest.raises(RemoteError) as info:
+        caller.call("selection", "propose", p.ProposeRequest(scene=scene, robot="stair2", strategy="orthogonal"),
+                    timeout=5)
+    assert info.value.code == p.ErrorCode.UNAVAILABLE
+
+
+def test_selection_ranks_with_the_model_or_at_random(no_adapter, table_cloud):
+    caller = no_adapter.caller
+    scene, cands, _ = _scene_and_candidates(no_adapter, table_cloud)
+    n = len(cands)
+
+    def score(**kw) -> p.Scores:
+        request = p.ScoreRequest(cloud=scene.cloud, candidates=cands, robot="stair2", **kw)
+        return caller.call("selection", "score", request, expect=p.Scores, timeout=60)
+
+    random = [score(ranker="random", seed=s) for s in (5, 5, 6)]
+    np.testing.assert_array_equal(random[0].order, random[1].order)  # same seed, same order
+    np.testing.assert_array_equal(random[0].order, np.random.default_rng(5).permutation(n))
+    assert not np.array_equal(random[0].order, random[2].order)
+    for r in random:
+        np.testing.assert_array_equal(np.sort(r.order), np.arange(n))
+        assert np.all(r.p_good == 0.5) and r.features.shape == (n, 0) and r.feature_names == []
+    model = score()
+    assert model.features.shape == (n, len(model.feature_names)) > (n, 0)
+    np.testing.assert_array_equal(model.order, np.argsort(-model.p_good.astype(np.float64), kind="stable"))
+    np.testing.assert_array_equal(score(ranker="model", seed=9).order, model.order)  # the model ignores the seed
+
+
+def test_a_bad_score_request_gets_a_typed_error_and_selection_keeps_serving(no_adapter, table_cloud):
+    caller = no_adapter.caller
+    scene, cands, _ = _scene_and_candidates(no_adapter, table_cloud)
+    fields = dict(cloud=scene.cloud, candidates=cands, robot="stair2", seed=0)
+    bad = p.ScoreRequest.model_construct(**fields, ranker="oracle")  # skips validation: the service must refuse
+    with pytest.raises(RemoteError) as info:
+        caller.call("selection", "score", bad, expect=p.Scores, timeout=60)
+    assert info.value.code == p.ErrorCode.BAD_REQUEST and "ranker" in info.value.message
+    scores = caller.call("selection", "score", p.ScoreRequest(**fields, ranker="random"), expect=p.Scores,
+                         timeout=60)
+    assert len(scores.order) == len(cands)
+
+
+def test_a_random_request_ranks_as_its_seed_says(embedded):
+    """The random strategy's ranking is selection's seeded permutation: ``default_rng(seed).permutation(n)``."""
+    client, _ = embedded
+    client.caller.call("adapter", "reset", p.ResetRequest(scene="table_box", seed=1), instance="stair2")
+    result = client.grasp(strategy="random", execute=False, timeout=60.0, robot="stair2", seed=11)
+    n = result.funnel.stages[-1].count_out
+    expected = np.random.default_rng(11).permutation(n)[:len(result.ranking)]
+    assert [r.index for r in result.ranking] == expected.tolist()
+    assert all(r.score == 0.5 for r in result.ranking) and "score" in result.stage_ms

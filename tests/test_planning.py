@@ -29,7 +29,7 @@ from stairgrasp.services.planning import (
     time_parameterise,
 )
 from stairgrasp.services.robot_model import RobotModel, solve_ik
-from stairgrasp.services.search import Candidate, SearchConfig
+from stairgrasp.services.robot_model.candidate import Candidate, hand_standoff
 
 ROBOT = get_robot("stair2")
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -64,7 +64,7 @@ def candidate(model: RobotModel, p_world, opening: float = 0.3, point_index: int
     q = solve_ik(model, np.asarray(p_world, float), DOWN, IK_SEED)[0]
     q_hand = ROBOT.hand.joint_values("power", opening)
     return Candidate(q_arm=q, q_hand=q_hand, T_world_palm=model.fk(model.q_full(q, q_hand)), spread="power",
-                     opening=opening, point_index=point_index, yaw=0.0, pitch=float(np.pi / 2), roll=float(q[6]))
+                     opening=opening, point_index=point_index)
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +104,7 @@ def dense_recheck(model: RobotModel, plan: PlanResult, scene: PlanningScene, cfg
     """Every sample and 1 cm-spaced states between samples, checked with the RobotModel itself (not the
     planner's checker), under the documented rules; returns the (sample, segment) that collide."""
     ck = CollisionChecker(model)  # only for its distance metric, interpolation and finger reach
-    standoff = SearchConfig().hand_standoff(model.hand_front_extent())
+    standoff = hand_standoff(model.hand_front_extent())
     n = model.n_arm
     cand = plan.candidate
     p_grasp, out = cand.T_world_palm[:3, 3], cand.T_world_palm[:3, 2]
@@ -255,8 +255,16 @@ def test_start_in_collision_and_bad_inputs_are_refused(model, start_q, grasp) ->
         new_planner(model).plan(scene, start_q, [])
     with pytest.raises(PlanningError, match="planner must be"):
         PlanningConfig(planner="astar")  # type: ignore[arg-type]
-    with pytest.raises(PlanningError, match="resolution must be > 0"):
+    with pytest.raises(PlanningError, match="resolution must be positive"):
         PlanningConfig(resolution=0.0)
+    with pytest.raises(PlanningError, match="roadmap_size"):
+        PlanningConfig(roadmap_size=1)
+    with pytest.raises(PlanningError, match="hand_standoff"):
+        PlanningConfig(hand_standoff=-0.01)
+    with pytest.raises(PlanningError, match="planner must be"):
+        new_planner(model).plan(scene, start_q, [grasp], planner="astar")  # type: ignore[arg-type]
+    with pytest.raises(PlanningError, match="time_budget"):
+        new_planner(model).plan(scene, start_q, [grasp], time_budget=0.0)
     with pytest.raises(PlanningError, match="limits must be"):
         GraspPlanner(model, (2.0,) * 6, ROBOT.acceleration_limits)
 
@@ -295,6 +303,20 @@ def test_plans_are_deterministic_for_a_seed(model, wall_scene, start_q, grasp) -
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.times, b.times)
     assert a.segments == b.segments
+    # a request's seed is an argument: the same plan as a planner configured with it, and the config is untouched
+    planner = new_planner(model)
+    config = planner.config
+    c = planner.plan(wall_scene, start_q, [grasp], seed=3)
+    np.testing.assert_array_equal(c.positions, a.positions)
+    np.testing.assert_array_equal(c.times, a.times)
+    assert planner.config is config and config.seed == 0
+
+
+def test_the_planner_is_a_per_request_choice(model, wall_scene, start_q, grasp) -> None:
+    planner = new_planner(model)  # configured for the roadmap
+    plan = planner.plan(wall_scene, start_q, [grasp], planner="rrtconnect", seed=1, time_budget=60.0)
+    assert plan.planner == "rrtconnect" and planner._roadmap is None  # no roadmap was built for it
+    assert planner.config.planner == "prm" and planner.config.total_time == 120.0
 
 
 # ----------------------------------------------------------------------------------------------- pieces

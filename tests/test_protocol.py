@@ -152,3 +152,33 @@ def test_whole_message_bound():
     with pytest.raises(p.ProtocolError) as info:
         p.decode(bytes(p.MAX_MESSAGE_BYTES + 1))
     assert info.value.code == p.ErrorCode.TOO_LARGE
+
+
+def _scores(n: int, order) -> p.Scores:
+    return p.Scores(feature_names=["a"], features=np.zeros((n, 1), np.float32), p_good=np.full(n, 0.5, np.float32),
+                    order=np.asarray(order, np.int32))
+
+
+def test_scores_order_is_a_permutation_of_the_candidates():
+    assert _scores(3, [2, 0, 1]).order.tolist() == [2, 0, 1]
+    assert len(_scores(0, []).order) == 0
+    for bad, why in (([0, 1], "one entry per score"), ([0, 0, 1], "permutation"), ([0, 1, 3], "permutation"),
+                     ([-1, 0, 1], "permutation")):
+        with pytest.raises(ValueError, match=why):
+            _scores(3, bad)
+    with pytest.raises(ValueError):  # indices, not numbers of another kind
+        p.Scores(feature_names=[], features=np.zeros((2, 0), np.float32), p_good=np.full(2, 0.5, np.float32),
+                 order=np.array([1.0, 0.0]))
+
+
+def test_score_request_names_its_ranker():
+    from messages_examples import all_examples
+
+    request = all_examples(0, 3)["ScoreRequest"]
+    fields = {k: getattr(request, k) for k in type(request).model_fields}
+    assert p.ScoreRequest(**{**fields, "ranker": "model", "seed": 0}).ranker == "model"
+    defaults = {k: v for k, v in fields.items() if k not in ("ranker", "seed")}
+    assert (p.ScoreRequest(**defaults).ranker, p.ScoreRequest(**defaults).seed) == ("model", 0)
+    for bad in ({"ranker": "oracle"}, {"ranker": 1}, {"seed": -1}, {"seed": 2**31}):
+        with pytest.raises(ValueError):
+            p.ScoreRequest(**{**fields, **bad})

@@ -1,20 +1,34 @@
-"""Grasp search core on toy arms and point-cloud scenes (real pinocchio + coal)."""
+"""Grasp search core on toy arms and point-cloud scenes (real pinocchio + coal): ``expand`` over grasp points,
+seed 002's orthogonal and componentwise proposals, and the wire form of what search returns."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from test_robot_model import toy_arm, toy_hand
 
 import stairgrasp.services.search as search
+from stairgrasp.services.convert import candidates_from_wire, candidates_to_wire, funnel_to_wire
 from stairgrasp.services.robot_model import RobotModel, obstacle_from_points
+from stairgrasp.services.robot_model.hand import Sphere
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 from stairgrasp.services.search import (
+    ComponentwiseConfig,
+    OrthogonalConfig,
     SearchConfig,
     SearchConstraints,
     SearchError,
     approach_direction,
     azimuth,
+    best_component,
+    componentwise_grasps,
     expand,
+    line_models,
+    orthogonal_grasps,
+    principal_axes,
+    propose,
+    stack_poses,
     yaw_pitch,
 )
 
@@ -66,6 +80,18 @@ def full_on_lone_box(arm7, lone_box):
     return expand(top_points(3), lone_box, arm7, config=SearchConfig(mode="full"))
 
 
+def off_grid(out: np.ndarray, p: np.ndarray, p_base: np.ndarray, cfg: SearchConfig = SearchConfig()) -> float:
+    """Angle [rad] from an out direction (3,) to the nearest direction ``full`` mode commands at point p."""
+    az = azimuth(p, p_base)
+    grid = np.array([approach_direction(float(y), float(pt), az) for pt in cfg.pitches for y in cfg.yaws])
+    return float(np.arccos(np.clip(np.max(grid @ out), -1.0, 1.0)))
+
+
+def candidate_keys(candidates) -> list[tuple]:
+    """What identifies a candidate exactly: its point, spread, opening and joint values."""
+    return [(c.point_index, c.spread, c.opening, c.q_arm.tobytes(), c.q_hand.tobytes()) for c in candidates]
+
+
 def test_all_resolves() -> None:
     for name in search.__all__:
         assert getattr(search, name) is not None
@@ -110,8 +136,7 @@ def test_kept_candidates_are_at_their_points_feasible_and_minimally_open(arm7, l
         T = arm7.fk(q, "palm")
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
         assert np.linalg.norm(T[:3, 3] - p) <= 1e-3
-        out = approach_direction(c.yaw, c.pitch, azimuth(p, p_base))
-        assert np.degrees(np.arccos(np.clip(T[:3, 2] @ out, -1, 1))) <= 1.0
+        assert np.degrees(off_grid(T[:3, 2], p, p_base)) <= 1.0  # one of the commanded directions
         assert arm7.within_limits(q)
         assert not arm7.in_collision(q, lone_box, standoff=result.hand_standoff)
         np.testing.assert_allclose(c.q_hand, hand.joint_values(c.spread, c.opening))
@@ -193,9 +218,10 @@ def test_five_joint_arm_search_works(lone_box) -> None:
 def test_bad_requests_are_refused(arm7, lone_box) -> None:
     with pytest.raises(SearchError, match="grasp_points"):
         expand(np.zeros((3, 2)), lone_box, arm7)
-    other = toy_hand().__class__(**{**toy_hand().__dict__, "name": "other"})
-    with pytest.raises(SearchError, match="not the model's hand"):
-        expand(np.zeros((1, 3)), lone_box, arm7, hand=other)
+    with pytest.raises(SearchError, match="step_deg"):
+        SearchConfig(step_deg=float("inf"))
+    with pytest.raises(SearchError, match="surface_margin"):
+        SearchConfig(surface_margin=-0.01)
 
 
 @pytest.fixture(scope="module")
@@ -223,8 +249,7 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
     r = expand(points, obstacle, wam, config=cfg)
     without_grid = expand(points, obstacle, wam, config=SearchConfig(closed_form_ik=closed_form,
                                                                      grid_min_configs=10**9))
-    assert [(c.point_index, c.yaw, c.pitch, c.roll, c.spread, c.opening) for c in r.candidates] == [
-        (c.point_index, c.yaw, c.pitch, c.roll, c.spread, c.opening) for c in without_grid.candidates]
+    assert candidate_keys(r.candidates) == candidate_keys(without_grid.candidates)
     assert {k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} == {
         k: v for k, v in without_grid.funnel.as_dict().items() if not k.startswith("ms_")}
     assert r.candidates, r.funnel
@@ -236,8 +261,7 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
         T = wam.fk(q, "palm")
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
         assert np.linalg.norm(T[:3, 3] - points[c.point_index]) <= tol_p
-        out = approach_direction(c.yaw, c.pitch, azimuth(points[c.point_index], p_base))
-        assert np.arccos(np.clip(T[:3, 2] @ out, -1, 1)) <= (1e-6 if closed_form else np.radians(1.0))
+        assert off_grid(T[:3, 2], points[c.point_index], p_base) <= (1e-6 if closed_form else np.radians(1.0))
         assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.hand_standoff)
     f = r.funnel
     assert f.arm_configs == 12 * (f.directions - f.ik_failed)
@@ -246,9 +270,9 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
 
 def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene) -> None:
     """The batched hand stage (voxel pre-classification, coal for the rest, batched self-collision) finds, for
-    every arm configuration and spread, the same smallest free opening as ``_smallest_opening``."""
+    every arm configuration and spread, the same smallest free opening as ``smallest_opening``."""
     from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
-    from stairgrasp.services.search.expand import _free_openings, _HandTable, _smallest_opening
+    from stairgrasp.services.search.openings import HandTable, free_openings, smallest_opening
 
     obstacle, points = wam_scene
     rng = np.random.default_rng(14)
@@ -265,13 +289,13 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene) -> None
                 q_arms.append(x)
     q_arms = np.array(q_arms)
     T = np.array([wam.fk_arm(x) for x in q_arms])
-    table = _HandTable(wam, hand.spread_names, hand.opening_steps)
+    table = HandTable(wam, hand.spread_names, hand.opening_steps)
     standoff = SearchConfig().hand_standoff(wam.hand_front_extent())
-    found = _free_openings(wam, obstacle, VoxelGrid.from_obstacle(obstacle), ShapeTable(wam.hand_geometries(), 0.01),
+    found = free_openings(wam, obstacle, VoxelGrid.from_obstacle(obstacle), ShapeTable(wam.hand_geometries(), 0.01),
                            q_arms, T, hand.spread_names, hand.opening_steps, table, standoff)
     for n, (x, T_palm) in enumerate(zip(q_arms, T)):
         for s, spread in enumerate(hand.spread_names):
-            one = _smallest_opening(wam, obstacle, x, T_palm, spread, hand.opening_steps, table, {}, standoff)
+            one = smallest_opening(wam, obstacle, x, T_palm, spread, hand.opening_steps, table, {}, standoff)
             assert (found[n, s] < 0) == (one is None)
             if one is not None:
                 assert hand.opening_steps[found[n, s]] == one[0]
@@ -290,7 +314,7 @@ def test_roll_that_moves_the_palm_is_re_solved_with_the_roll_locked() -> None:
     r = expand(point, None, offset, config=cfg)
     assert r.funnel.directions == 1
     assert len(r.candidates) >= 6, r.funnel
-    rolls = {round(c.roll, 6) for c in r.candidates}
+    rolls = {round(float(c.q_arm[offset.roll_joint_index]), 6) for c in r.candidates}
     assert rolls <= {round(float(x), 6) for x in cfg.rolls} and len(rolls) >= 3
     for c in r.candidates:
         T = offset.fk(offset.q_full(c.q_arm, c.q_hand), "palm")
@@ -301,7 +325,8 @@ def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_sce
     """A cloud spanning a room (a sparse 4 x 4 m floor 0.3 m below the pedestal) does not fit a dense grid:
     the grid then covers the hand's reach around the grasp points only, with the same answers."""
     from stairgrasp.services.robot_model.voxels import VoxelGrid
-    from stairgrasp.services.search.expand import _HandTable, _voxel_grid
+    from stairgrasp.services.search.expand import _voxel_grid
+    from stairgrasp.services.search.openings import HandTable
 
     obstacle, points = wam_scene
     rng = np.random.default_rng(15)
@@ -309,13 +334,210 @@ def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_sce
     box = np.asarray(obstacle.collisionGeometry().toBoxes().tolist())[:, :3]
     room = obstacle_from_points(np.vstack((box, floor)), 0.01)
     assert VoxelGrid.from_obstacle(room) is None
-    table = _HandTable(wam, wam.hand.spread_names, wam.hand.opening_steps)
+    table = HandTable(wam, wam.hand.spread_names, wam.hand.opening_steps)
     grid = _voxel_grid(room, points, wam, table, 0.04)
     assert grid is not None and not grid.complete
     keys = []
     for limit in (0, 10**9):
         r = expand(points, room, wam, config=SearchConfig(grid_min_configs=limit))
-        keys.append([(c.point_index, c.yaw, c.pitch, c.roll, c.spread, c.opening) for c in r.candidates])
+        keys.append(candidate_keys(r.candidates))
         for c in r.candidates[::7]:
             assert not wam.in_collision(wam.q_full(c.q_arm, c.q_hand), room, standoff=r.hand_standoff)
     assert keys[0] == keys[1] and keys[0]
+
+
+# ---------------------------------------------------------------------------- seed 002's proposal planners
+GEOM = HandGeometry(grasp_sphere=Sphere(0.05, 0.05), region_sphere=Sphere(0.10, 0.10),
+                    fingertip_extension_open=0.10, fingertip_extension_closed=0.06, hand_half_height=0.05)
+
+
+def _box(rng, centre, R, size, n=3000) -> np.ndarray:
+    """Points filling a box of edge lengths ``size`` (3,) [m] with axes the columns of R."""
+    return centre + rng.uniform(-0.5, 0.5, (n, 3)) * size @ R.T
+
+
+def _bar(rng, a, b, width, n) -> np.ndarray:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a + (b - a) * rng.uniform(0, 1, (n, 1)) + rng.uniform(-width / 2, width / 2, (n, 3))
+
+
+def test_box_is_approached_along_its_second_axis_closing_across_its_thinnest() -> None:
+    rng = np.random.default_rng(0)
+    yaw = 0.4
+    R = Rotation.from_euler("z", yaw).as_matrix()
+    # Columns of R: the box's x (middle, 10 cm), y (thin, 5 cm) axes; world z is the long, 20 cm axis.
+    centre = np.array([0.6, 0.1, 0.85])
+    pts = _box(rng, centre, R, np.array([0.10, 0.05, 0.20]))
+    targets = orthogonal_grasps(pts, GEOM)
+    first = targets[0].T_world_palm
+    x, y, out = first[:3, 0], first[:3, 1], first[:3, 2]
+    middle, thin, long = R[:, 0], R[:, 1], np.array([0.0, 0.0, 1.0])
+    assert targets[0].axis_order == (0, 1, 2)
+    assert abs(out @ middle) > 0.99                        # approach along the second axis
+    assert abs(x @ thin) > 0.99                            # fingers close across the thinnest dimension
+    assert y @ long > 0.99                                 # hand Y on the first axis, vertical up
+    away = np.r_[centre[:2] / np.linalg.norm(centre[:2]), 0.0]  # horizontal, from the base at the origin
+    assert out @ away > 0                                   # from the robot's side
+    # Palmar distance (seed 002 Algorithm 1): the palm sits at the box's extent, 5 cm from its middle.
+    assert targets[0].palmar_distance == pytest.approx(0.05, abs=0.003)
+    np.testing.assert_allclose(first[:3, 3], centre - 0.05 * out, atol=0.005)
+    np.testing.assert_allclose(first[:3, :3].T @ first[:3, :3], np.eye(3), atol=1e-12)
+    assert np.linalg.det(first[:3, :3]) == pytest.approx(1.0)
+
+
+def test_alternatives_switch_the_approach_axis_and_never_come_from_below() -> None:
+    rng = np.random.default_rng(1)
+    pts = _box(rng, np.array([0.6, 0.0, 0.85]), np.eye(3), np.array([0.10, 0.05, 0.20]))
+    targets = orthogonal_grasps(pts, GEOM)
+    poses = stack_poses(targets)
+    assert poses.shape == (len(targets), 4, 4)
+    assert np.all(poses[:, 2, 2] <= OrthogonalConfig().max_out_up)
+    approach_axes = [t.axis_order[1] for t in targets]
+    assert approach_axes[0] == 1 and approach_axes[1] != 1     # the first fallback approaches along another axis
+    pa = principal_axes(pts)
+    # Approaching along the vertical long axis: only from above survives.
+    from_long = [t for t in targets if t.axis_order[1] == 0]
+    assert from_long and all(t.T_world_palm[:3, 2] @ pa.axes[0] * np.sign(pa.axes[0][2]) < -0.99 for t in from_long)
+    # Approaching back towards the robot (from the far side) is discarded.
+    assert all(t.T_world_palm[0, 2] > -0.5 for t in targets)
+    with pytest.raises(SearchError, match="points"):
+        orthogonal_grasps(pts[:2], GEOM)
+
+
+def _purity(labels_true: np.ndarray, chosen: np.ndarray) -> tuple[float, int]:
+    counts = np.bincount(labels_true[chosen])
+    return counts.max() / counts.sum(), int(np.argmax(counts))
+
+
+def _shapes():
+    rng = np.random.default_rng(5)
+    L = [_bar(rng, [0.50, 0.0, 0.8], [0.75, 0.0, 0.8], 0.03, 600),
+         _bar(rng, [0.50, 0.015, 0.8], [0.50, 0.2, 0.8], 0.03, 480)]
+    U = [_bar(rng, [0.50, 0.0, 0.8], [0.74, 0.0, 0.8], 0.03, 500),
+         _bar(rng, [0.50, 0.02, 0.8], [0.50, 0.2, 0.8], 0.03, 400),
+         _bar(rng, [0.74, 0.02, 0.8], [0.74, 0.2, 0.8], 0.03, 400)]
+    dirs = {"L": [np.array([1.0, 0, 0]), np.array([0, 1.0, 0])],
+            "U": [np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 1.0, 0])]}
+    return {"L": L, "U": U}, dirs
+
+
+@pytest.mark.parametrize("shape", ["L", "U"])
+def test_componentwise_splits_bent_shapes_into_their_bars(shape: str) -> None:
+    bars, dirs = _shapes()
+    pts = np.concatenate(bars[shape])
+    truth = np.concatenate([np.full(len(b), i) for i, b in enumerate(bars[shape])])
+    for seed in (0, 1):
+        models, labels = line_models(pts, seed=seed)
+        # Every bar is explained by a line model along it.
+        for i, bar in enumerate(bars[shape]):
+            on_bar = [m for m in models if abs(m.direction @ dirs[shape][i]) > np.cos(np.deg2rad(15))
+                      and np.linalg.norm(m.centroid - bar.mean(axis=0)) < 0.1]
+            assert on_bar, f"{shape} bar {i} has no line model along it (seed {seed})"
+        comp = best_component(pts, seed=seed)
+        purity, bar = _purity(truth, comp.indices)
+        assert purity >= 0.85
+        axis = principal_axes(comp.points).axes[0]
+        assert abs(axis @ dirs[shape][bar]) > np.cos(np.deg2rad(15))
+        # The grasp is planned on that bar: the palm closes across it, not across the whole shape.
+        _, targets = componentwise_grasps(pts, GEOM, seed=seed)
+        mid = targets[0].midpoint_world
+        assert np.linalg.norm(mid - bars[shape][bar].mean(axis=0)) < 0.06
+
+
+def test_componentwise_is_deterministic_for_a_seed() -> None:
+    bars, _ = _shapes()
+    pts = np.concatenate(bars["U"])
+    a, b = best_component(pts, seed=4), best_component(pts, seed=4)
+    np.testing.assert_array_equal(a.indices, b.indices)
+    with pytest.raises(SearchError, match="prune_ratio"):
+        ComponentwiseConfig(prune_ratio=1.5)
+
+
+def test_orthogonal_on_the_whole_U_misses_while_componentwise_hits_material() -> None:
+    bars, _ = _shapes()
+    pts = np.concatenate(bars["U"])
+    whole = orthogonal_grasps(pts, GEOM)[0]
+    _, parts = componentwise_grasps(pts, GEOM, seed=0)
+    def material_near(p: np.ndarray) -> int:
+        return int(np.sum(np.linalg.norm(pts - p, axis=1) < 0.03))
+    # The U's centroid is empty space (seed 002 section III.A); the component's midpoint is on a bar.
+    assert material_near(whole.midpoint_world) == 0
+    assert material_near(parts[0].midpoint_world) > 20
+
+
+@pytest.fixture(scope="module")
+def wam_box():
+    """The WAM's scene with the box's own points: a 6 x 8 x 12 cm box on a table in front of the arm."""
+    rng = np.random.default_rng(13)
+    table_z, centre, size = 0.75, np.array([0.55, 0.0, 0.81]), (0.06, 0.08, 0.12)
+    cloud = np.c_[rng.uniform(0.3, 1.0, 6000), rng.uniform(-0.5, 0.5, 6000), np.full(6000, table_z)]
+    cloud = cloud[~np.all(np.abs(cloud[:, :2] - centre[:2]) < 0.05, axis=1)]
+    box = box_surface(rng, centre, size)
+    return obstacle_from_points(np.vstack((cloud, box)), 0.01), box
+
+
+@pytest.mark.parametrize("strategy", ["orthogonal", "componentwise"])
+def test_proposals_go_through_the_search_funnel(wam, wam_box, strategy: str) -> None:
+    """Seed 002's palm poses become candidates by search's rules: at the pose, feasible, smallest opening,
+    in the strategy's order of preference; seeded."""
+    obstacle, box = wam_box
+    proposal = propose(box, obstacle, wam, strategy, seed=2)
+    r = proposal.result
+    assert r.candidates, r.funnel
+    assert (proposal.component is None) == (strategy == "orthogonal")
+    assert proposal.poses.shape == (len(proposal.targets), 4, 4) and r.funnel.targets == len(proposal.targets)
+    assert r.funnel.kept == len(r.candidates)
+    index = [c.point_index for c in r.candidates]
+    assert index == sorted(index) and len(set(zip(index, (c.spread for c in r.candidates)))) == len(index)
+    hand = wam.hand
+    for c in r.candidates:
+        q = wam.q_full(c.q_arm, c.q_hand)
+        T = wam.fk(q, "palm")
+        np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
+        target = proposal.targets[c.point_index].T_world_palm
+        assert np.linalg.norm(T[:3, 3] - target[:3, 3]) <= 1e-3
+        assert T[:3, 2] @ target[:3, 2] >= np.cos(np.radians(1.0))
+        assert abs(T[:3, 0] @ target[:3, 0]) >= np.cos(np.radians(2.0))  # closing axis either way round
+        assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.hand_standoff)
+        np.testing.assert_allclose(c.q_hand, hand.joint_values(c.spread, c.opening))
+    again = propose(box, obstacle, wam, strategy, seed=2)
+    assert candidate_keys(again.result.candidates) == candidate_keys(r.candidates)
+
+
+def test_proposals_refuse_what_they_cannot_plan_on(wam, wam_box) -> None:
+    obstacle, box = wam_box
+    with pytest.raises(SearchError, match="points"):
+        propose(box[:2], obstacle, wam, "orthogonal")
+    with pytest.raises(SearchError, match="strategy"):
+        propose(box, obstacle, wam, "teleport")  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------------------------ the wire form
+def test_candidates_wire_round_trip_is_exact(arm7, full_on_lone_box) -> None:
+    """wire -> internal -> wire gives the same message bit for bit; internal -> wire keeps every value (the
+    opening as float32, the wire's type)."""
+    from messages_examples import same
+
+    from stairgrasp import protocol as p
+
+    r = full_on_lone_box
+    n_spreads = len(arm7.hand.spread_names)
+    wire = candidates_to_wire("toy", arm7, r.candidates, funnel_to_wire(r.funnel, n_spreads))
+    assert len(wire) == len(r.candidates) > 0
+    assert wire.joint_names == list(arm7.arm_joints) + list(arm7.hand.joint_names)
+    received = p.decode(p.encode(wire)).message  # as a service receives it: read-only views of the frame
+    back = candidates_from_wire(received, arm7.n_arm)
+    assert same(candidates_to_wire("toy", arm7, back, received.funnel), wire)
+    for a, b in zip(r.candidates, back):
+        np.testing.assert_array_equal(a.q_arm, b.q_arm)
+        np.testing.assert_array_equal(a.q_hand, b.q_hand)
+        np.testing.assert_array_equal(a.T_world_palm, b.T_world_palm)
+        assert (a.spread, a.point_index) == (b.spread, b.point_index)
+        assert b.opening == float(np.float32(a.opening))
+    picked = candidates_from_wire(received, arm7.n_arm, np.array([2, 0], np.int32))
+    assert candidate_keys(picked) == candidate_keys([back[2], back[0]])
+    stages = {s.name: s for s in wire.funnel.stages}
+    assert stages["kept"].count_out == r.funnel.kept and stages["targets"].count_in == r.funnel.targets
+    empty = candidates_to_wire("toy", arm7, (), p.Funnel())
+    assert len(empty) == 0 and empty.q.shape == (0, arm7.n_arm + arm7.n_hand)
+    assert candidates_from_wire(empty, arm7.n_arm) == []

@@ -10,9 +10,10 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
-from stairgrasp.services.robot_model.hand import HandModel, Sphere
+from stairgrasp.services.robot_model.hand import HandError, HandModel, Sphere
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 from stairgrasp.services.selection import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, CloudIndex, FeatureConfig,
-                                           HandGeometry, SelectionError, compute_features, feature_names)
+                                           SelectionError, compute_features, feature_names)
 
 GEOM = HandGeometry(grasp_sphere=Sphere(0.05, 0.05), region_sphere=Sphere(0.10, 0.10),
                     fingertip_extension_open=0.10, fingertip_extension_closed=0.06, hand_half_height=0.05)
@@ -250,6 +251,10 @@ def test_hand_geometry_from_hand_model() -> None:
     g = HandGeometry.from_hand(hand)
     assert g == GEOM and g.grasp_inside_region
     np.testing.assert_allclose(g.fingertip_extension(np.array([0.0, 0.5, 1.0])), [0.1, 0.08, 0.06])
+    with pytest.raises(HandError, match="hand_half_height"):
+        HandGeometry.from_hand(hand, hand_half_height=0.0)
+    with pytest.raises(HandError, match="openings"):
+        g.fingertip_extension(1.5)
 
 
 def test_bad_inputs_are_rejected_with_reasons() -> None:

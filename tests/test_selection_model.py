@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from stairgrasp.services.robot_model.hand import Sphere
-from stairgrasp.services.selection import (FEATURE_NAMES, MODEL_VERSION, HandGeometry, SelectionError,
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+from stairgrasp.services.selection import (FEATURE_NAMES, MODEL_VERSION, SelectionError,
                                            compute_features, cross_validate, load_model, save_model, score, train)
 
 GEOM = HandGeometry(grasp_sphere=Sphere(0.05, 0.05), region_sphere=Sphere(0.10, 0.10),

@@ -1,6 +1,7 @@
 """The path of one grasp request (DESIGN.md "The path of one request"), over the services' verbs.
 
-capture (or the client's cloud) -> perceive -> expand | propose -> score | random | proposal order -> plan
+capture (or the client's cloud) -> perceive -> search (``expand``, or ``propose`` for seed 002's strategies)
+-> selection's ranking (``score``: the model, or the random baseline) or the proposal's own order -> plan
 (falls back down the ranking) -> execute (optional). Each stage's failure is a typed error naming the stage;
 the time budget bounds the whole request; progress is published after every stage; a cancel stops the
 request at the next stage boundary.
@@ -18,6 +19,7 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
+from ..convert import candidate_at
 from ..robots import RobotCache
 from ..runtime import Caller, RemoteError
 
@@ -150,7 +152,7 @@ class Pipeline:
         else:
             propose = p.ProposeRequest(scene=scene, robot=robot, strategy=request.strategy.value,
                                        target=request.target, seed=request.seed)
-            candidates = timed("search", lambda: self._call("selection", "propose", propose, left, state,
+            candidates = timed("search", lambda: self._call("search", "propose", propose, left, state,
                                                             p.Candidates, "search"))
         n = len(candidates)
         if n == 0:
@@ -161,15 +163,14 @@ class Pipeline:
 
         # ranking
         left = self._check(state, budget, "score")
-        if request.strategy == p.Strategy.COMPARATIVE:
-            score = p.ScoreRequest(cloud=scene.cloud, candidates=candidates, robot=robot)
+        if request.strategy in (p.Strategy.COMPARATIVE, p.Strategy.RANDOM):
+            ranker = "model" if request.strategy == p.Strategy.COMPARATIVE else "random"
+            score = p.ScoreRequest(cloud=scene.cloud, candidates=candidates, robot=robot, ranker=ranker,
+                                   seed=request.seed)
             scores = timed("score", lambda: self._call("selection", "score", score, left, state, p.Scores,
                                                        "score"))
             p_good = np.asarray(scores.p_good, dtype=np.float64)
-            order = np.argsort(-p_good, kind="stable")
-        elif request.strategy == p.Strategy.RANDOM:
-            order = np.random.default_rng(request.seed).permutation(n)
-            p_good = np.full(n, 0.5)
+            order = np.asarray(scores.order, dtype=np.int64)
         else:  # the proposal order is the seed's order of preference
             order = np.arange(n)
             p_good = np.linspace(1.0, 0.5, n) if n > 1 else np.ones(1)
@@ -194,7 +195,7 @@ class Pipeline:
             progress("plan", 1.0, "time budget ran out while planning; best-ranked candidate returned unplanned")
             return p.GraspResult(
                 request_id=state.request_id, robot=robot, strategy=request.strategy,
-                chosen=_candidate(candidates, best, float(p_good[best])),
+                chosen=candidate_at(candidates, best, float(p_good[best])),
                 ranking=[p.RankedCandidate(index=int(i), score=float(np.clip(p_good[i], 0, 1)))
                          for i in order[:self.config.ranking_reported]],
                 trajectory=None, funnel=candidates.funnel, stage_ms=stage_ms, outcome=p.Outcome(planned=False),
@@ -202,7 +203,7 @@ class Pipeline:
         progress("plan", 0.8, f"path to candidate {plan.chosen} ({len(plan.tried)} tried), "
                  f"{plan.trajectory.times[-1]:.1f} s long")
 
-        chosen = _candidate(candidates, plan.chosen, float(p_good[plan.chosen]))
+        chosen = candidate_at(candidates, plan.chosen, float(p_good[plan.chosen]))
         ranking = _ranking(order, p_good, plan, self.config.ranking_reported)
 
         # execute
@@ -261,14 +262,6 @@ def _target_segment(scene: p.Scene, candidates: p.Candidates, order: np.ndarray)
         seg = int(scene.grasp_segments[k])
         return seg if seg >= 0 else None
     return None
-
-
-def _candidate(c: p.Candidates, i: int, score: float) -> p.Candidate:
-    from ..convert import matrix_to_pose
-
-    return p.Candidate(q=np.asarray(c.q[i]), T_world_palm=matrix_to_pose(c.T_world_palm[i]),
-                       spread=c.spreads[int(c.spread[i])], opening=float(c.opening[i]),
-                       source_point=int(c.source_point[i]), score=min(1.0, max(0.0, score)))
 
 
 def _ranking(order: np.ndarray, p_good: np.ndarray, plan: p.Plan, limit: int) -> list[p.RankedCandidate]:

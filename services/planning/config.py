@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from stairgrasp.services.planning.errors import PlanningError
+from stairgrasp.services.validation import require_at_least, require_non_negative, require_positive
 
 __all__ = ["PlannerName", "PlanningConfig"]
 
@@ -23,9 +24,11 @@ class PlanningConfig:
     """How a grasp motion is planned.
 
     Attributes:
-        planner: ``"prm"`` (a lazy roadmap kept across requests, the default) or ``"rrtconnect"`` (OMPL).
+        planner: ``"prm"`` (a lazy roadmap kept across requests, the default) or ``"rrtconnect"`` (OMPL); a
+            request may name another (``GraspPlanner.plan(..., planner=...)``).
         candidate_time: time allowed per candidate [s] (IK chains + transit planning).
-        total_time: time allowed for the whole request over all candidates tried [s].
+        total_time: time allowed for the whole request over all candidates tried [s]; a request may give
+            its own budget (``GraspPlanner.plan(..., time_budget=...)``).
         roadmap_size: roadmap vertices (uniform samples in the joint limits).
         roadmap_neighbours: k of the k-nearest-neighbour roadmap graph.
         prm_fallback_rrtconnect: when the roadmap has no valid path, try RRTConnect in the candidate's time left.
@@ -38,8 +41,9 @@ class PlanningConfig:
             (at the candidate's opening) plus this of the grasp; there the fingers are checked against the scene
             without the target's points, the palm against all of it, both backed off ``hand_standoff`` [m].
         hand_standoff: hand back-off along -out in the contact zone and the lift [m]; None = search's rule
-            (``SearchConfig.hand_standoff``: the palm side's reach in front of the palm site plus 1.5 cm), so a
-            candidate search kept passes at its grasp. Pass ``SearchResult.hand_standoff`` to match exactly.
+            (``robot_model.candidate.hand_standoff``: the palm side's reach in front of the palm site plus
+            1.5 cm), so a candidate search kept passes at its grasp. Pass ``SearchResult.hand_standoff`` to
+            match a search made with other settings exactly.
         merge_tolerance: approach/lift IK nodes are merged into one joint-space line while every node lies
             within this weighted-L1 distance of it [m].
         max_ik_jump: largest joint change between successive approach/lift IK nodes [rad].
@@ -48,7 +52,8 @@ class PlanningConfig:
             (chosen: the BH8 closes 140 deg in about 1 s).
         sample_dt: the trajectory's sample period [s].
         octree_resolution: leaf size of the scene octrees built from points [m].
-        seed: seed of the roadmap samples, shortcutting and OMPL.
+        seed: seed of the roadmap samples, shortcutting and OMPL; a request may give its own
+            (``GraspPlanner.plan(..., seed=...)``; the kept roadmap is sampled with the seed of its first use).
     """
 
     planner: PlannerName = "prm"
@@ -75,18 +80,12 @@ class PlanningConfig:
     def __post_init__(self) -> None:
         if self.planner not in ("prm", "rrtconnect"):
             raise PlanningError(f"planner must be 'prm' or 'rrtconnect', got {self.planner!r}")
-        for name in ("candidate_time", "total_time", "resolution", "approach_step", "merge_tolerance",
-                     "max_ik_jump", "hand_velocity_limit", "hand_acceleration_limit", "sample_dt",
-                     "octree_resolution"):
-            if not getattr(self, name) > 0:
-                raise PlanningError(f"PlanningConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.hand_standoff is not None and not self.hand_standoff >= 0:
-            raise PlanningError(f"PlanningConfig.hand_standoff must be >= 0 m or None, got {self.hand_standoff}")
-        for name in ("pregrasp_distance", "lift_height", "contact_margin"):
-            if not getattr(self, name) >= 0:
-                raise PlanningError(f"PlanningConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if self.roadmap_size < 2 or self.roadmap_neighbours < 1:
-            raise PlanningError(f"roadmap needs >= 2 vertices and >= 1 neighbour, got "
-                                f"{self.roadmap_size} and {self.roadmap_neighbours}")
-        if self.shortcut_iterations < 0:
-            raise PlanningError(f"shortcut_iterations must be >= 0, got {self.shortcut_iterations}")
+        require_positive(self, ("candidate_time", "total_time", "resolution", "approach_step", "merge_tolerance",
+                                "max_ik_jump", "hand_velocity_limit", "hand_acceleration_limit", "sample_dt",
+                                "octree_resolution"), PlanningError)
+        if self.hand_standoff is not None:
+            require_non_negative(self, ("hand_standoff",), PlanningError)
+        require_non_negative(self, ("pregrasp_distance", "lift_height", "contact_margin", "shortcut_iterations"),
+                             PlanningError)
+        require_at_least(self, ("roadmap_size",), 2, PlanningError)
+        require_at_least(self, ("roadmap_neighbours",), 1, PlanningError)

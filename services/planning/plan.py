@@ -38,14 +38,14 @@ import numpy as np
 
 from stairgrasp.services.planning.approach import cartesian_chain
 from stairgrasp.services.planning.checker import CollisionChecker
-from stairgrasp.services.planning.config import PlanningConfig
+from stairgrasp.services.planning.config import PlannerName, PlanningConfig
 from stairgrasp.services.planning.errors import NoPathError, PlanningError
 from stairgrasp.services.planning.ompl_planner import plan_rrtconnect
 from stairgrasp.services.planning.roadmap import Roadmap
 from stairgrasp.services.planning.scene import PlanningScene, SceneObstacle
 from stairgrasp.services.planning.timing import time_parameterise
 from stairgrasp.services.robot_model import Obstacle, RobotModel
-from stairgrasp.services.search import Candidate, SearchConfig
+from stairgrasp.services.robot_model.candidate import Candidate, hand_standoff
 
 __all__ = ["Attempt", "GraspPlanner", "PlanResult", "SEGMENTS", "plan_grasp"]
 
@@ -114,6 +114,14 @@ class _Failure(Exception):
     detail: str = ""
 
 
+@dataclass(frozen=True)
+class _Request:
+    """The settings of one ``plan`` call: the transit planner and the seed of its random choices."""
+
+    planner: PlannerName
+    seed: int
+
+
 @dataclass
 class _Zone:
     """Which obstacles a part of the motion is checked against."""
@@ -131,7 +139,8 @@ class GraspPlanner:
     Attributes:
         model: the robot (not thread-safe: one planner per worker).
         velocity_limits, acceleration_limits: (n_arm,) arm joint limits [rad/s, rad/s^2] (the description's).
-        config: planning settings.
+        config: planning settings; the planner name, seed and time budget are defaults each ``plan`` call may
+            override (the config itself never changes).
     """
 
     model: RobotModel
@@ -149,34 +158,51 @@ class GraspPlanner:
         self.vmax = np.concatenate((v, np.full(h, cfg.hand_velocity_limit)))
         self.amax = np.concatenate((a, np.full(h, cfg.hand_acceleration_limit)))
         self.checker = CollisionChecker(self.model)
-        self.hand_standoff = (SearchConfig().hand_standoff(self.model.hand_front_extent())
+        self.hand_standoff = (hand_standoff(self.model.hand_front_extent())
                               if cfg.hand_standoff is None else cfg.hand_standoff)  # [m]
         self._roadmap: Roadmap | None = None
         self.joint_names = tuple(self.model.arm_joints) + tuple(self.model.hand.joint_names)
 
     @property
     def roadmap(self) -> Roadmap:
-        """The kept roadmap (built on first use)."""
+        """The kept roadmap (built on first use, sampled with ``config.seed`` when built here)."""
+        return self._roadmap_for(self.config.seed)
+
+    def _roadmap_for(self, seed: int) -> Roadmap:
+        """The kept roadmap; built on first use, its samples seeded by that use's seed."""
         if self._roadmap is None:
             c = self.config
-            self._roadmap = Roadmap(self.checker, c.roadmap_size, c.roadmap_neighbours, c.resolution, c.seed)
+            self._roadmap = Roadmap(self.checker, c.roadmap_size, c.roadmap_neighbours, c.resolution, seed)
         return self._roadmap
 
     # ------------------------------------------------------------------------------------------- plan
-    def plan(self, scene: PlanningScene | Obstacle, start_q: np.ndarray,
-             candidates: Sequence[Candidate]) -> PlanResult:
+    def plan(self, scene: PlanningScene | Obstacle, start_q: np.ndarray, candidates: Sequence[Candidate], *,
+             planner: PlannerName | None = None, seed: int | None = None,
+             time_budget: float | None = None) -> PlanResult:
         """Plan to the best reachable candidate.
 
         Args:
             scene: a ``PlanningScene`` (cloud + labels), or a bare coal obstacle (no target separation).
             start_q: (n_arm + n_hand,) current joints [rad], arm then hand.
             candidates: in ranked order, best first.
+            planner: ``"prm"`` or ``"rrtconnect"`` for this call (None = ``config.planner``).
+            seed: seed of this call's shortcutting and OMPL, and of the roadmap if this call builds it
+                (None = ``config.seed``).
+            time_budget: time allowed over all candidates tried [s] (None = ``config.total_time``); each
+                candidate gets at most ``config.candidate_time`` of it.
 
         Raises:
             NoPathError: no candidate was reachable; ``attempts`` lists what was tried and why it failed.
+            PlanningError: a malformed input (start state, planner name, budget).
         """
         t0 = time.monotonic()
         cfg, model, ck = self.config, self.model, self.checker
+        request = _Request(cfg.planner if planner is None else planner, cfg.seed if seed is None else int(seed))
+        total_time = cfg.total_time if time_budget is None else float(time_budget)
+        if request.planner not in ("prm", "rrtconnect"):
+            raise PlanningError(f"planner must be 'prm' or 'rrtconnect', got {request.planner!r}")
+        if not (np.isfinite(total_time) and total_time > 0):
+            raise PlanningError(f"time_budget must be > 0 s, got {time_budget}")
         if not isinstance(scene, PlanningScene):
             scene = PlanningScene.from_obstacle(scene)
         n_arm = model.n_arm
@@ -189,31 +215,31 @@ class GraspPlanner:
             raise NoPathError("no candidates to plan to")
         if not ck.valid(q0[None, :], scene.full)[0]:
             raise NoPathError("the start configuration is in collision with the scene or itself")
-        rng = np.random.default_rng(cfg.seed)
-        deadline = t0 + cfg.total_time
+        rng = np.random.default_rng(request.seed)
+        deadline = t0 + total_time
         attempts: list[Attempt] = []
         for rank, cand in enumerate(candidates):
             now = time.monotonic()
             if now >= deadline:
                 break
             try:
-                positions, times, segments, close, planner = self._plan_one(
-                    scene, q0, cand, min(deadline, now + cfg.candidate_time), rng)
+                positions, times, segments, close, used = self._plan_one(
+                    scene, q0, cand, min(deadline, now + cfg.candidate_time), rng, request)
             except _Failure as f:
                 attempts.append(Attempt(rank, cand.point_index, f.reason, f.detail, (time.monotonic() - now) * 1e3))
                 log.debug("candidate %d: %s %s", rank, f.reason, f.detail)
                 continue
             attempts.append(Attempt(rank, cand.point_index, "ok", "", (time.monotonic() - now) * 1e3))
             return PlanResult(self.joint_names, positions, times, segments, close, cand, rank, tuple(attempts),
-                              planner, (time.monotonic() - t0) * 1e3)
+                              used, (time.monotonic() - t0) * 1e3)
         left = len(candidates) - len(attempts)
         msg = "no candidate reachable"
         if left:
-            msg += f" ({left} not tried: the {cfg.total_time} s budget was spent)"
+            msg += f" ({left} not tried: the {total_time} s budget was spent)"
         raise NoPathError(msg, tuple(attempts))
 
     def _plan_one(self, scene: PlanningScene, q0: np.ndarray, cand: Candidate, deadline: float,
-                  rng: np.random.Generator):
+                  rng: np.random.Generator, request: _Request):
         cfg, model, ck = self.config, self.model, self.checker
         n_arm = model.n_arm
         q_hand = np.asarray(cand.q_hand, dtype=np.float64)
@@ -263,7 +289,7 @@ class GraspPlanner:
             if not (self._valid(shaped[None, :], full) and ck.motion_valid(q0, shaped, cfg.resolution, full.arm)):
                 raise _Failure("preshape_collision", "the hand cannot take the candidate's opening at the start")
             transit_start.append(shaped)
-        path, planner = self._transit(scene, q0[:n_arm], chain[0], q_hand, deadline, rng)
+        path, planner = self._transit(scene, q0[:n_arm], chain[0], q_hand, deadline, rng, request)
         transit = np.vstack(transit_start + [np.concatenate((q, q_hand)) for q in path[1:]])
 
         # 4. close, then time: segments meet at a shared sample, which starts the later segment
@@ -318,15 +344,15 @@ class GraspPlanner:
         return np.stack(out)
 
     def _transit(self, scene: PlanningScene, start: np.ndarray, goal: np.ndarray, q_hand: np.ndarray,
-                 deadline: float, rng: np.random.Generator) -> tuple[np.ndarray, str]:
+                 deadline: float, rng: np.random.Generator, request: _Request) -> tuple[np.ndarray, str]:
         cfg, ck = self.config, self.checker
-        path, planner = None, cfg.planner
-        if cfg.planner == "prm":
-            path = self.roadmap.query(start, goal, q_hand, scene, deadline)
-        if path is None and (cfg.planner == "rrtconnect" or cfg.prm_fallback_rrtconnect):
+        path, planner = None, request.planner
+        if request.planner == "prm":
+            path = self._roadmap_for(request.seed).query(start, goal, q_hand, scene, deadline)
+        if path is None and (request.planner == "rrtconnect" or cfg.prm_fallback_rrtconnect):
             planner = "rrtconnect"
             path = plan_rrtconnect(ck, start, goal, q_hand, scene.full, cfg.resolution,
-                                   deadline - time.monotonic(), cfg.seed)
+                                   deadline - time.monotonic(), request.seed)
             if path is not None:
                 path = self._repair(path, q_hand, scene)
         if path is None:

@@ -6,36 +6,23 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
 from stairgrasp import protocol as p
 
+from ..convert import candidates_from_wire
+from ..robot_model import RobotModel
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
-from ..search.result import Candidate
 from .config import PlanningConfig
 from .errors import NoPathError, PlanningError
-from .plan import GraspPlanner
+from .plan import GraspPlanner, PlanResult
 from .scene import PlanningScene
 
-__all__ = ["CONFIG", "PlanningHandler", "build", "wire_candidates"]
+__all__ = ["CONFIG", "PlanningHandler", "build"]
 
 log = logging.getLogger(__name__)
-
-
-def wire_candidates(c: p.Candidates, order: np.ndarray, n_arm: int) -> list[Candidate]:
-    """The candidates of a wire batch in the given order, as search's ``Candidate`` values."""
-    out = []
-    for i in order:
-        q = np.asarray(c.q[i], np.float64)
-        out.append(Candidate(q_arm=q[:n_arm].copy(), q_hand=q[n_arm:].copy(), T_world_palm=np.array(c.T_world_palm[i]),
-                             spread=c.spreads[int(c.spread[i])], opening=float(c.opening[i]),
-                             point_index=int(c.source_point[i]), yaw=0.0, pitch=0.0, roll=float(q[n_arm - 1])))
-    return out
-
 
 CONFIG = PlanningConfig
 
@@ -46,26 +33,24 @@ class PlanningHandler:
         self.config = config
         self._local = threading.local()
 
-    def _planner(self, robot: str, planner: str, seed: int, budget: float) -> GraspPlanner:
+    def _planner(self, robot: str) -> GraspPlanner:
+        """This thread's planner of the robot, kept (with its roadmap) across requests."""
         loaded = self.robots.get(robot)
         planners: dict[str, GraspPlanner] = getattr(self._local, "planners", None) or {}
         self._local.planners = planners
         key = f"{loaded.description.hash}"
         kept = planners.get(key)
-        config = replace(self.config, planner=planner, seed=seed, total_time=budget)
         if kept is None:
             kept = GraspPlanner(loaded.model, loaded.description.velocity_limits,
-                                loaded.description.acceleration_limits, config)
+                                loaded.description.acceleration_limits, self.config)
             planners[key] = kept
-        else:
-            kept.config = config  # the roadmap is kept; per-request settings change
         return kept
 
     def plan(self, request: p.PlanRequest, ctx: CallContext) -> p.Plan:
         t0 = time.perf_counter()
         left = ctx.remaining()
         budget = request.time_budget_s if left is None else max(0.05, min(request.time_budget_s, left - 0.1))
-        planner = self._planner(request.robot, request.planner, request.seed, budget)
+        planner = self._planner(request.robot)
         model = planner.model
         c = request.candidates
         names = list(planner.joint_names)
@@ -83,9 +68,9 @@ class PlanningHandler:
         labels = None if request.labels is None else np.asarray(request.labels)
         scene = PlanningScene.from_points(np.asarray(request.cloud.points, np.float64), labels,
                                           request.target_segment)
-        ranked = wire_candidates(c, order, model.n_arm)
+        ranked = candidates_from_wire(c, model.n_arm, order)
         try:
-            result = planner.plan(scene, q0, ranked)
+            result = planner.plan(scene, q0, ranked, planner=request.planner, seed=request.seed, time_budget=budget)
         except NoPathError as e:
             reasons: dict[str, int] = {}
             for a in e.attempts:
@@ -107,7 +92,7 @@ class PlanningHandler:
         return p.Plan(chosen=int(order[result.rank]), trajectory=traj, close_at=int(result.close_index),
                       tried=tried, ms=ms)
 
-    def _log(self, ctx: CallContext, model: Any, result: Any, ms: float) -> None:
+    def _log(self, ctx: CallContext, model: RobotModel, result: PlanResult, ms: float) -> None:
         """The planned motion as a robot animation on its own time line ``plan_time`` [s]: the arm as a stick
         figure through its joint origins, the palm frame, and the palm's path."""
         ctx.log.scalar("timings/plan", ms)

@@ -1,4 +1,10 @@
-"""Search results: candidates (feasible by construction) and the funnel."""
+"""Grasp candidates: one feasible arm + hand configuration, and the funnel that says how a batch was made.
+
+The internal counterpart of the wire ``Candidates`` message, shared by the services that make candidates
+(search), score them (selection) and plan to them (planning); ``stairgrasp.services.convert`` converts between
+the two at the services' edge. ``hand_standoff`` is the rule every hand-against-scene check of a grasp uses,
+so that a candidate search kept also passes planning's checks at its grasp.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,16 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["Candidate", "Funnel", "SearchResult"]
+__all__ = ["SURFACE_MARGIN", "Candidate", "Funnel", "hand_standoff"]
+
+# one 1 cm octree cell and half a cell (docs/architecture.md "The palm rests on the surface it grasps") [m]
+SURFACE_MARGIN = 0.015
+
+
+def hand_standoff(front_extent: float, surface_margin: float = SURFACE_MARGIN) -> float:
+    """How far the hand is backed off along -out for its obstacle checks [m]: the palm side's reach in front
+    of the palm site (``RobotModel.hand_front_extent``, clipped at 0) plus ``surface_margin`` [m]."""
+    return max(0.0, front_extent) + surface_margin
 
 
 @dataclass(frozen=True)
@@ -17,9 +32,7 @@ class Candidate:
         q_arm: (n_arm,) [rad], read-only.  q_hand: (n_hand,) hand joint values, read-only.
         T_world_palm: (4, 4) palm pose, read-only.
         spread: spread name.  opening: 0 open .. 1 closed.
-        point_index: index of the source grasp point in the request.
-        yaw, pitch: wrist direction [rad] (commanded in ``full``, measured from the IK result otherwise).
-        roll: wrist roll joint value [rad].
+        point_index: index of the source grasp point (or palm target) in the request.
     """
 
     q_arm: np.ndarray
@@ -28,13 +41,15 @@ class Candidate:
     spread: str
     opening: float
     point_index: int
-    yaw: float
-    pitch: float
-    roll: float
 
     def __post_init__(self) -> None:
         for a in (self.q_arm, self.q_hand, self.T_world_palm):
             a.setflags(write=False)
+
+    @property
+    def q(self) -> np.ndarray:
+        """(n_arm + n_hand,) arm then hand joints [rad]: the configuration vector's order."""
+        return np.concatenate((self.q_arm, self.q_hand))
 
 
 @dataclass(frozen=True)
@@ -66,12 +81,3 @@ class Funnel:
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-@dataclass(frozen=True)
-class SearchResult:
-    """Candidates, the funnel, and the standoff [m] the hand checks used (see ``SearchConfig``)."""
-
-    candidates: tuple[Candidate, ...]
-    funnel: Funnel
-    hand_standoff: float

@@ -1,4 +1,5 @@
-"""The few hand numbers the selection core needs, taken from a :class:`~stairgrasp.services.robot_model.hand.HandModel`.
+"""The few hand numbers selection's features and search's seed 002 proposals need, taken from a
+:class:`~stairgrasp.services.robot_model.hand.HandModel`.
 
 Palm frame (seed 000 section 5.2, DESIGN.md conventions): z = out (approach), x = horizontal (the closing
 direction across the hand), y = vertical. "Extension" is the coordinate along out from the palm, "height" the
@@ -11,16 +12,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stairgrasp.services.robot_model.hand import HandModel, Sphere
-
-from .errors import SelectionError
+from stairgrasp.services.robot_model.hand import HandError, HandModel, Sphere
+from stairgrasp.services.validation import require_positive
 
 __all__ = ["HandGeometry"]
 
 
 @dataclass(frozen=True)
 class HandGeometry:
-    """Frozen hand geometry for features and planners.
+    """Frozen hand geometry for features and planners (errors are ``HandError``).
 
     Attributes:
         grasp_sphere: the grasp sphere on the out axis (BarrettHand: extension 5 cm, radius 5 cm).
@@ -39,10 +39,8 @@ class HandGeometry:
     hand_half_height: float
 
     def __post_init__(self) -> None:
-        for label in ("fingertip_extension_open", "fingertip_extension_closed", "hand_half_height"):
-            value = getattr(self, label)
-            if not (np.isfinite(value) and value > 0.0):
-                raise SelectionError(f"hand geometry {label} must be a positive finite length in m, got {value}")
+        require_positive(self, ("fingertip_extension_open", "fingertip_extension_closed", "hand_half_height"),
+                         HandError)
 
     @classmethod
     def from_hand(cls, hand: HandModel, hand_half_height: float | None = None) -> "HandGeometry":
@@ -59,7 +57,7 @@ class HandGeometry:
         """Fingertip extension [m] at openings in [0, 1] (0 = fully open); shape of ``opening``."""
         opening = np.asarray(opening, dtype=float)
         if not np.all((opening >= 0.0) & (opening <= 1.0)):
-            raise SelectionError("openings must lie in [0, 1] (0 = fully open, 1 = closed)")
+            raise HandError("openings must lie in [0, 1] (0 = fully open, 1 = closed)")
         a, b = self.fingertip_extension_open, self.fingertip_extension_closed
         return a + opening * (b - a)
 

@@ -23,8 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SelectionError
-from .geometry import HandGeometry
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+
+from .errors import SearchError
 from .orthogonal import OrthogonalConfig, PalmTarget, orthogonal_grasps
 from .spectral import SpectralConfig, self_tuning_spectral
 
@@ -61,11 +62,11 @@ class ComponentwiseConfig:
 
     def __post_init__(self) -> None:
         if self.subset_size < 2 or self.n_subsets < 1 or self.max_iterations < 1:
-            raise SelectionError("need subset_size >= 2, n_subsets >= 1 and max_iterations >= 1")
+            raise SearchError("need subset_size >= 2, n_subsets >= 1 and max_iterations >= 1")
         if not 0.0 < self.prune_ratio < 1.0:
-            raise SelectionError(f"prune_ratio must lie in (0, 1), got {self.prune_ratio}")
+            raise SearchError(f"prune_ratio must lie in (0, 1), got {self.prune_ratio}")
         if not (0.0 <= self.merge_angle <= np.pi / 2 and self.merge_distance >= 0.0):
-            raise SelectionError("merge_angle must lie in [0, pi/2] rad and merge_distance be >= 0 m")
+            raise SearchError("merge_angle must lie in [0, pi/2] rad and merge_distance be >= 0 m")
 
 
 @dataclass(frozen=True)
@@ -141,9 +142,9 @@ def line_models(points_world: np.ndarray, config: ComponentwiseConfig = Componen
     """Steps 1-2: the surviving line models and the (N,) index of the model capturing each point."""
     p = np.asarray(points_world, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
-        raise SelectionError(f"componentwise planner needs finite (N, 3) points, got shape {p.shape}")
+        raise SearchError(f"componentwise planner needs finite (N, 3) points, got shape {p.shape}")
     if len(p) < max(config.subset_size, 3):
-        raise SelectionError(f"componentwise planner needs >= {max(config.subset_size, 3)} points, got {len(p)}")
+        raise SearchError(f"componentwise planner needs >= {max(config.subset_size, 3)} points, got {len(p)}")
     rng = np.random.default_rng(seed)
     supports = [rng.choice(len(p), size=config.subset_size, replace=False) for _ in range(config.n_subsets)]
     centroids, directions, supports = _merge(p, supports, config)

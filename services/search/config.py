@@ -13,7 +13,9 @@ from typing import Literal
 import numpy as np
 
 from stairgrasp.services.robot_model import IKConfig
+from stairgrasp.services.robot_model.candidate import SURFACE_MARGIN, hand_standoff
 from stairgrasp.services.search.errors import SearchError
+from stairgrasp.services.validation import require_finite, require_non_negative, require_positive
 
 __all__ = ["Mode", "SearchConfig", "SearchConstraints"]
 
@@ -60,7 +62,7 @@ class SearchConfig:
     yaw_deg: tuple[float, float] = (-90.0, 90.0)
     pitch_deg: tuple[float, float] = (0.0, 90.0)
     roll_deg: tuple[float, float] = (-165.0, 165.0)
-    surface_margin: float = 0.015
+    surface_margin: float = SURFACE_MARGIN
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_solutions=1, n_random_seeds=1))
     closed_form_ik: bool = True
     grid_min_configs: int = 1000
@@ -68,20 +70,17 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("naive", "roll", "full"):
             raise SearchError(f"mode must be 'naive', 'roll' or 'full', got {self.mode!r}")
-        if not self.step_deg > 0:
-            raise SearchError(f"step_deg must be > 0, got {self.step_deg}")
+        require_positive(self, ("step_deg",), SearchError)
+        require_finite(self, ("yaw_deg", "pitch_deg", "roll_deg"), SearchError)
         for name in ("yaw_deg", "pitch_deg", "roll_deg"):
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise SearchError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
-        if self.grid_min_configs < 0:
-            raise SearchError(f"grid_min_configs must be >= 0, got {self.grid_min_configs}")
-        if not self.surface_margin >= 0:
-            raise SearchError(f"surface_margin must be >= 0 m, got {self.surface_margin}")
+        require_non_negative(self, ("grid_min_configs", "surface_margin"), SearchError)
 
     def hand_standoff(self, front_extent: float) -> float:
-        """How far the hand is backed off along -out for its obstacle checks [m]."""
-        return max(0.0, front_extent) + self.surface_margin
+        """How far the hand is backed off along -out for its obstacle checks [m] (planning's rule too)."""
+        return hand_standoff(front_extent, self.surface_margin)
 
     @property
     def yaws(self) -> np.ndarray:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["approach_direction", "azimuth", "yaw_pitch"]
+from stairgrasp.services.robot_model import IKConfig
+
+__all__ = ["approach_direction", "azimuth", "palm_matches", "yaw_pitch"]
 
 
 def azimuth(p_world: np.ndarray, p_world_base: np.ndarray) -> float:
@@ -31,3 +33,10 @@ def yaw_pitch(out: np.ndarray, point_azimuth: float) -> tuple[float, float]:
     yaw = float(np.arctan2(o[1], o[0])) - point_azimuth
     yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
     return yaw, pitch
+
+
+def palm_matches(T_world_palm: np.ndarray, p_world: np.ndarray, out: np.ndarray, ik: IKConfig) -> bool:
+    """Whether a palm pose (4, 4) is at the point (3,) [m] with its out axis along the unit ``out`` (3,),
+    within the IK's position [m] and angle [rad] tolerances."""
+    return bool(np.linalg.norm(T_world_palm[:3, 3] - p_world) <= ik.position_tolerance
+                and float(T_world_palm[:3, 2] @ out) >= np.cos(ik.angle_tolerance))

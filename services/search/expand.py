@@ -29,13 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
-from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
+from stairgrasp.services.robot_model.candidate import Candidate, Funnel
+from stairgrasp.services.robot_model.voxels import VoxelGrid
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
-from stairgrasp.services.search.directions import approach_direction, azimuth, yaw_pitch
+from stairgrasp.services.search.directions import approach_direction, azimuth, palm_matches
 from stairgrasp.services.search.errors import SearchError
-from stairgrasp.services.search.result import Candidate, Funnel, SearchResult
+from stairgrasp.services.search.openings import HandTable, free_openings
+from stairgrasp.services.search.result import SearchResult
 
 __all__ = ["expand"]
 
@@ -54,11 +55,6 @@ class _Clock:
             self.ms[stage] += (time.perf_counter() - t) * 1e3
 
 
-def _palm_matches(T: np.ndarray, p: np.ndarray, out: np.ndarray, cfg: SearchConfig) -> bool:
-    return bool(np.linalg.norm(T[:3, 3] - p) <= cfg.ik.position_tolerance
-                and float(T[:3, 2] @ out) >= np.cos(cfg.ik.angle_tolerance))
-
-
 @dataclass(frozen=True)
 class _Records:
     """Arm configurations at their rolls: IK solution index (R,) into the search's list, q_arm (R, n_arm),
@@ -73,7 +69,6 @@ def expand(
     grasp_points: np.ndarray,
     obstacle: Obstacle,
     model: RobotModel,
-    hand: HandModel | None = None,
     config: SearchConfig = SearchConfig(),
     constraints: SearchConstraints = SearchConstraints(),
     segment_ids: np.ndarray | None = None,
@@ -83,8 +78,7 @@ def expand(
     Args:
         grasp_points: (K, 3) world points [m] where the palm centre must be.
         obstacle: the scene (a coal octree of the cloud, see ``obstacle_from_points``), or None.
-        model: robot model (not thread-safe: one per worker, ``RobotModel.clone``).
-        hand: the hand; defaults to ``model.hand`` and must be it when given.
+        model: robot model (not thread-safe: one per worker, ``RobotModel.clone``); its hand is the hand.
         config: mode and grids (seed 000 chapter 4 defaults).
         constraints: approach cone, workspace box, target segment.
         segment_ids: (K,) segment id of each point, needed when ``constraints.target_segment`` is set.
@@ -94,8 +88,6 @@ def expand(
     points = np.asarray(grasp_points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
         raise SearchError(f"grasp_points must be a finite (K, 3) array, got shape {points.shape}")
-    if hand is not None and hand != model.hand:
-        raise SearchError(f"hand {hand.name!r} is not the model's hand {model.hand.name!r}")
     hand = model.hand
     if constraints.target_segment is not None:
         if segment_ids is None or np.shape(segment_ids) != (points.shape[0],):
@@ -113,7 +105,7 @@ def expand(
     # modes differ in how the arm's orientation is searched)
     spreads = hand.spread_names
     openings = hand.opening_steps
-    table = _HandTable(model, spreads, openings)
+    table = HandTable(model, spreads, openings)
     q_hand_open = hand.joint_values(spreads[0], openings[-1])
     arm_rolled = set(model.geom_ids_moved_by(roll_k, skip_symmetric=True))
     arm_fixed = [i for i in model.arm_geom_ids if i not in arm_rolled]
@@ -152,7 +144,7 @@ def expand(
     else:
         solved_all = None
 
-    configs: list[tuple[int, np.ndarray, float, float, np.ndarray]] = []  # (k, q_arm, yaw, pitch, out)
+    configs: list[tuple[int, np.ndarray, np.ndarray]] = []  # (k, q_arm, out)
     for n_todo, (k, p, directions) in enumerate(todo):
         if config.mode == "full":
             if solved_all is not None:
@@ -160,7 +152,7 @@ def expand(
             else:
                 solved = clock.run("ik", _solve_directions, model, p, directions, by_direction, home, config, rng)
             counts["ik_failed"] += len(directions) - len(solved)
-            configs.extend((k, q, yaw, pitch, out) for q, yaw, pitch, out in solved)
+            configs.extend((k, q, out) for q, _, _, out in solved)
         else:
             sols = clock.run("ik", solve_ik, model, p, None, home, config.ik)
             if not sols:
@@ -170,8 +162,7 @@ def expand(
             if not constraints.in_cone(out):
                 counts["outside_approach_cone"] += 1
                 continue
-            yaw, pitch = yaw_pitch(out, azimuth(p, p_base))
-            configs.append((k, sols[0], yaw, pitch, out))
+            configs.append((k, sols[0], out))
 
     # 2. rolls per IK solution, then the arm: roll-independent geoms (and self-collision when the roll moves no
     # arm geom) once per IK solution, the geoms the roll moves once per roll
@@ -205,23 +196,22 @@ def expand(
 
     # 3. the hand: the smallest free opening per (arm configuration, spread)
     shapes = model.hand_shapes()
-    found = clock.run("hand_collision", _free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
+    found = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
                       spreads, openings, table, standoff)
 
     candidates: list[Candidate] = []
     for row, n in enumerate(free_rows):
-        k, _, yaw, pitch, _ = configs[rec.config[n]]
+        k = configs[rec.config[n]][0]
         for s, spread in enumerate(spreads):
             o = found[row, s]
             if o < 0:
                 counts["no_free_opening"] += 1
                 continue
             counts["kept"] += 1
-            q_arm = rec.q_arm[n].copy()
             candidates.append(Candidate(
-                q_arm=q_arm, q_hand=table.entries[(spread, openings[o])][0].copy(),
+                q_arm=rec.q_arm[n].copy(), q_hand=table.entries[(spread, openings[o])][0].copy(),
                 T_world_palm=rec.T_world_palm[n].copy(), spread=spread, opening=float(openings[o]),
-                point_index=k, yaw=yaw, pitch=pitch, roll=float(q_arm[roll_k])))
+                point_index=k))
 
     ms = clock.ms
     funnel = Funnel(**counts, ms_ik=ms["ik"], ms_arm_collision=ms["arm_collision"],
@@ -230,7 +220,7 @@ def expand(
     return SearchResult(candidates=tuple(candidates), funnel=funnel, hand_standoff=standoff)
 
 
-def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: "_HandTable",
+def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: HandTable,
                 standoff: float) -> VoxelGrid | None:
     """The octree's voxel grid; for a scene too large for a dense grid, the grid of the region the hand can
     reach around the grasp points (arm checks then mostly fall back to coal); None when neither fits."""
@@ -244,7 +234,7 @@ def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table
     return VoxelGrid.from_obstacle(obstacle, (points.min(axis=0) - margin, points.max(axis=0) + margin))
 
 
-def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np.ndarray, float, float, np.ndarray]],
+def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np.ndarray, np.ndarray]],
               rolls: np.ndarray, config: SearchConfig, counts: Counter, clock: _Clock) -> _Records:
     """Every IK solution of ``configs`` at each roll (n,) [rad] (in-limit rolls), solution-major.
 
@@ -269,10 +259,10 @@ def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np
         return _Records(index, q, T)
     keep, Ts = [], []
     for n in range(q.shape[0]):
-        k, _, _, _, out = configs[index[n]]
+        k, _, out = configs[index[n]]
         p = points[k]
         T = model.fk_arm(q[n])
-        if not _palm_matches(T, p, out, config):  # the roll moved the palm on this arm
+        if not palm_matches(T, p, out, config.ik):  # the roll moved the palm on this arm
             sols = clock.run("ik", solve_ik, model, p, out, q[n], config.ik, {roll_k: float(q[n, roll_k])})
             if not sols:
                 counts["ik_failed"] += 1
@@ -282,72 +272,6 @@ def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np
         keep.append(n)
         Ts.append(T)
     return _Records(index[keep], q[keep], np.array(Ts).reshape(-1, 4, 4))
-
-
-def _free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | None, shapes: ShapeTable,
-                   q_arm: np.ndarray, T_world_palm: np.ndarray, spreads: tuple[str, ...],
-                   openings: tuple[float, ...], table: "_HandTable", standoff: float) -> np.ndarray:
-    """Index into ``openings`` (R, S) of the first opening (closed towards open) at which the hand of each
-    arm configuration (R, n_arm) with palm pose (R, 4, 4) and each spread is free of the scene (backed off by
-    ``standoff``) and of the arm; -1 where none is. The same answers as ``_smallest_opening`` per row."""
-    n_rows = q_arm.shape[0]
-    found = np.full((n_rows, len(spreads)), -1, dtype=np.int64)
-    if n_rows == 0:
-        return found
-    R_palm = T_world_palm[:, :3, :3]
-    t_palm = T_world_palm[:, :3, 3] - standoff * T_world_palm[:, :3, 2]  # backed off along -out
-    searching = np.ones((n_rows, len(spreads)), dtype=bool)
-    verdicts: dict[tuple, np.ndarray] = {}  # geom key -> (R,) FREE / HIT / UNKNOWN, -1 = not yet classified
-    # per spread, the geoms whose key is the same at every opening: a hit of one blocks every opening
-    constant = {spread: [j for j in table.order
-                         if len({e[2][j] for (sp, _), e in table.entries.items() if sp == spread}) == 1]
-                for spread in spreads}
-    for o, opening in enumerate(openings):
-        for s, spread in enumerate(spreads):
-            entry = table.entries.get((spread, opening))
-            rows = np.flatnonzero(searching[:, s])
-            if entry is None or rows.size == 0:  # outside the hand's joint limits, or all found
-                continue
-            q_hand, T_palm_geoms, keys = entry
-            blocked = np.zeros(rows.size, dtype=bool)
-            columns = []
-            for j in table.order:  # classify each geom where no geom before it hit
-                v = verdicts.get(keys[j])
-                if v is None:
-                    v = verdicts[keys[j]] = np.full(n_rows, -1, dtype=np.int8)
-                todo = rows[~blocked & (v[rows] < 0)]
-                if todo.size:
-                    if voxels is None:
-                        v[todo] = UNKNOWN
-                    else:
-                        Tg = T_palm_geoms[j]
-                        R = R_palm[todo] @ Tg[:3, :3]
-                        t = R_palm[todo] @ Tg[:3, 3] + t_palm[todo]
-                        v[todo] = shapes.classify(voxels, np.full(todo.size, j), R, t)
-                column = v[rows]
-                blocked |= column == HIT
-                columns.append(column)
-            for j in constant[spread]:  # blocked at every opening: no free opening for this spread
-                searching[rows[verdicts[keys[j]][rows] == HIT], s] = False
-            V = np.stack(columns, axis=1)  # (n, J) in table.order
-            unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
-            for n, row in zip(unsure.tolist(), V[unsure].tolist()):  # coal decides what the grid could not
-                r = int(rows[n])
-                for j, verdict in zip(table.order, row):
-                    if verdict == UNKNOWN:
-                        verdict = HIT if model.hand_geom_hits(T_world_palm[r], T_palm_geoms[j], j, obstacle,
-                                                              standoff) else FREE
-                        verdicts[keys[j]][r] = verdict
-                    if verdict == HIT:
-                        blocked[n] = True
-                        break
-            free = rows[~blocked]
-            if free.size:
-                free = free[~model.hand_self_collisions(q_arm[free], np.tile(q_hand, (free.size, 1)),
-                                                        T_world_palm[free])]
-                found[free, s] = o
-                searching[free, s] = False
-    return found
 
 
 def _solve_closed_form(model: RobotModel, todo: list[tuple[int, np.ndarray, list[tuple[float, float, np.ndarray]]]],
@@ -401,49 +325,3 @@ def _solve_directions(model: RobotModel, p: np.ndarray, directions: list[tuple[f
         by_direction[keys[k]] = q[k].copy()
         solved.append((q[k].copy(), directions[k][0], directions[k][1], directions[k][2]))
     return solved
-
-
-def _smallest_opening(model: RobotModel, obstacle: Obstacle, q_arm: np.ndarray, T_world_palm: np.ndarray,
-                      spread: str, openings: tuple[float, ...], hand: "_HandTable", cache: dict[tuple, bool],
-                      standoff: float) -> tuple[float, np.ndarray] | None:
-    """The first opening (closed towards open) whose hand is free of the scene and of the arm."""
-    order = hand.order
-    for opening in openings:
-        entry = hand.entries.get((spread, opening))
-        if entry is None:  # outside the hand's joint limits
-            continue
-        q_hand, T_palm_geoms, keys = entry
-        free = True
-        for j in order:
-            key = keys[j]
-            hit = cache.get(key)
-            if hit is None:
-                hit = cache[key] = model.hand_geom_hits(T_world_palm, T_palm_geoms[j], j, obstacle, standoff)
-            if hit:
-                free = False
-                if j != order[0]:  # the geom that hit is likely to hit at the next opening too: try it first
-                    order = [j] + [i for i in order if i != j]
-                break
-        if free:
-            q_full = model.q_full(q_arm, q_hand)
-            if not model.hand_self_collision(q_full):
-                return opening, q_full
-    return None
-
-
-class _HandTable:
-    """Per hand configuration: q_hand, the hand geoms' palm-frame placements, and per geom a cache key made
-    of the hand joint values that move it (so a geom the spread does not move is checked once per opening)."""
-
-    def __init__(self, model: RobotModel, spreads: tuple[str, ...], openings: tuple[float, ...]) -> None:
-        moved_by = model.hand_geom_joints()
-        ids = model.hand_geom_ids
-        self.order = sorted(range(len(ids)), key=lambda j: len(moved_by[ids[j]]))  # palm first
-        self.entries: dict[tuple[str, float], tuple[np.ndarray, np.ndarray, list[tuple]]] = {}
-        for s in spreads:
-            for o in openings:
-                q = model.hand.joint_values(s, o)
-                if np.any(q < model.hand_lower - 1e-9) or np.any(q > model.hand_upper + 1e-9):
-                    continue
-                keys = [(j, q[list(moved_by[ids[j]])].round(9).tobytes()) for j in range(len(ids))]
-                self.entries[(s, o)] = (q, model.hand_placements(q), keys)

@@ -30,8 +30,9 @@ from itertools import permutations
 
 import numpy as np
 
-from .errors import SelectionError
-from .geometry import HandGeometry
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+
+from .errors import SearchError
 
 __all__ = ["OrthogonalConfig", "PalmTarget", "PrincipalAxes", "orthogonal_grasps", "principal_axes", "stack_poses"]
 
@@ -65,17 +66,17 @@ class OrthogonalConfig:
     def __post_init__(self) -> None:
         valid = set(permutations(range(3)))
         if not self.axis_orders or any(tuple(o) not in valid for o in self.axis_orders):
-            raise SelectionError(f"axis_orders must be non-empty permutations of (0, 1, 2), got {self.axis_orders}")
+            raise SearchError(f"axis_orders must be non-empty permutations of (0, 1, 2), got {self.axis_orders}")
         if not (np.isfinite(self.standoff) and self.standoff >= 0.0):
-            raise SelectionError(f"standoff must be a finite length >= 0 m, got {self.standoff}")
+            raise SearchError(f"standoff must be a finite length >= 0 m, got {self.standoff}")
         if len(self.base_position_world) != 3 or not np.all(np.isfinite(self.base_position_world)):
-            raise SelectionError("base_position_world must be 3 finite numbers [m]")
+            raise SearchError("base_position_world must be 3 finite numbers [m]")
         if not -1.0 <= self.max_out_up <= 1.0:
-            raise SelectionError(f"max_out_up must lie in [-1, 1], got {self.max_out_up}")
+            raise SearchError(f"max_out_up must lie in [-1, 1], got {self.max_out_up}")
         if not 0.0 <= self.far_side_tol <= 2.0:
-            raise SelectionError(f"far_side_tol must lie in [0, 2], got {self.far_side_tol}")
+            raise SearchError(f"far_side_tol must lie in [0, 2], got {self.far_side_tol}")
         if self.min_points < 3:
-            raise SelectionError(f"min_points must be >= 3, got {self.min_points}")
+            raise SearchError(f"min_points must be >= 3, got {self.min_points}")
 
 
 @dataclass(frozen=True)
@@ -116,9 +117,9 @@ def principal_axes(points_world: np.ndarray) -> PrincipalAxes:
     """PCA of (N, 3) points; each axis sign is fixed so that its largest component is positive."""
     p = np.asarray(points_world, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) < 3:
-        raise SelectionError(f"principal axes need (N >= 3, 3) points, got {p.shape}")
+        raise SearchError(f"principal axes need (N >= 3, 3) points, got {p.shape}")
     if not np.all(np.isfinite(p)):
-        raise SelectionError("points must be finite")
+        raise SearchError("points must be finite")
     centroid = p.mean(axis=0)
     _, sv, vt = np.linalg.svd(p - centroid, full_matrices=False)
     signs = np.sign(vt[np.arange(3), np.argmax(np.abs(vt), axis=1)])
@@ -137,7 +138,7 @@ def orthogonal_grasps(
     del hand_geom  # the palmar distance depends on the hand only through the palm frame's origin
     p = np.asarray(points_world, dtype=float)
     if len(p) < config.min_points:
-        raise SelectionError(f"orthogonal planner needs >= {config.min_points} points, got {len(p)}")
+        raise SearchError(f"orthogonal planner needs >= {config.min_points} points, got {len(p)}")
     pa = principal_axes(p)
     mid = pa.centroid
     up = np.array([0.0, 0.0, 1.0])

@@ -1,4 +1,4 @@
-"""Full palm poses -> feasible candidates: the back end of the orthogonal and componentwise planners.
+"""Full palm poses -> feasible candidates: the back end of the orthogonal and componentwise strategies.
 
 Seed 002 gives a palm pose (approach and hand axes); this solves the arm for it (position + out by IK, then
 the wrist roll that turns the palm's closing axis onto the target's), checks the arm, and finds the smallest
@@ -14,11 +14,12 @@ from collections import Counter
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik
+from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 
 from .config import SearchConfig
-from .directions import azimuth, yaw_pitch
-from .expand import _HandTable, _palm_matches, _smallest_opening
-from .result import Candidate, Funnel, SearchResult
+from .directions import palm_matches
+from .openings import HandTable, smallest_opening
+from .result import SearchResult
 
 __all__ = ["configure_poses"]
 
@@ -42,12 +43,11 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     t0 = time.perf_counter()
     counts: Counter[str] = Counter()
     hand = model.hand
-    table = _HandTable(model, hand.spread_names, hand.opening_steps)
+    table = HandTable(model, hand.spread_names, hand.opening_steps)
     standoff = config.hand_standoff(model.hand_front_extent())
     roll_k = model.roll_joint_index
     lo, hi = model.arm_lower[roll_k], model.arm_upper[roll_k]
     home = np.asarray(model.home_q_arm)
-    p_base = model.T_world_base[:3, 3]
     candidates: list[Candidate] = []
     ms_ik = 0.0
     for i, T in enumerate(T_targets):
@@ -74,7 +74,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
             q = q_arm.copy()
             q[roll_k] = roll
             T_palm = model.fk_arm(q)
-            if not _palm_matches(T_palm, p, out, config):
+            if not palm_matches(T_palm, p, out, config.ik):
                 sols = solve_ik(model, p, out, q, config.ik, {roll_k: float(roll)})
                 if not sols:
                     continue
@@ -84,9 +84,8 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
             if model.arm_in_collision(q_open, obstacle):
                 continue
             placed = True
-            yaw, pitch = yaw_pitch(out, azimuth(p, p_base))
             for spread in hand.spread_names:
-                found = _smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff)
+                found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff)
                 if found is None:
                     counts["no_free_opening"] += 1
                     continue
@@ -95,8 +94,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
                 counts["kept"] += 1
                 candidates.append(Candidate(q_arm=q_arm_c, q_hand=q_hand_c,
                                             T_world_palm=model.fk(q_full, model.palm_frame_id), spread=spread,
-                                            opening=float(opening), point_index=i, yaw=yaw, pitch=pitch,
-                                            roll=float(q_arm_c[roll_k])))
+                                            opening=float(opening), point_index=i))
             break
         if not placed:
             counts["arm_in_collision"] += 1

@@ -1,65 +1,44 @@
-"""The ``search`` service: verb ``expand`` (Scene + options -> Candidates with the funnel)."""
+"""The ``search`` service: verbs ``expand`` (Scene + options -> Candidates with the funnel, seed 000) and
+``propose`` (Scene + a seed 002 strategy -> Candidates in the strategy's order of preference)."""
 
 from __future__ import annotations
 
 import logging
 import time
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
 from stairgrasp import protocol as p
 
-from ..robot_model import obstacle_from_points
+from ..convert import candidates_to_wire, funnel_to_wire
+from ..robot_model import RobotModel, obstacle_from_points
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
-from ..targets import candidates_to_wire, resolve_target
+from ..targets import proposal_segment, resolve_target
 from .config import SearchConfig, SearchConstraints
 from .errors import SearchError
 from .expand import expand
-from .result import Funnel, SearchResult
+from .propose import propose
+from .result import SearchResult
 
-__all__ = ["CONFIG", "SearchHandler", "build", "funnel_to_wire", "result_to_wire"]
+__all__ = ["CONFIG", "SearchHandler", "build"]
 
 log = logging.getLogger(__name__)
 
-
-def funnel_to_wire(f: Funnel, n_spreads: int, ms_occupancy: float = 0.0) -> p.Funnel:
-    arm_ok = f.arm_configs - f.out_of_limits - f.arm_in_collision
-    targets_ok = f.targets - f.outside_workspace - f.other_segment
-    stages = [
-        p.FunnelStage(name="targets", count_in=f.targets, count_out=targets_ok,
-                      reasons={"outside_workspace": f.outside_workspace, "other_segment": f.other_segment},
-                      ms=ms_occupancy),
-        p.FunnelStage(name="directions", count_in=f.directions,
-                      count_out=max(0, f.directions - f.outside_approach_cone - f.ik_failed),
-                      reasons={"outside_approach_cone": f.outside_approach_cone, "ik_failed": f.ik_failed},
-                      ms=f.ms_ik),
-        p.FunnelStage(name="arm", count_in=f.arm_configs, count_out=max(0, arm_ok),
-                      reasons={"out_of_limits": f.out_of_limits, "arm_in_collision": f.arm_in_collision},
-                      ms=f.ms_arm_collision),
-        p.FunnelStage(name="hand", count_in=max(0, arm_ok) * n_spreads, count_out=f.kept,
-                      reasons={"no_free_opening": f.no_free_opening}, ms=f.ms_hand_collision),
-        p.FunnelStage(name="kept", count_in=f.kept, count_out=f.kept, ms=f.ms_total + ms_occupancy),
-    ]
-    return p.Funnel(stages=stages)
-
-
-def result_to_wire(robot: str, model: Any, result: SearchResult, ms_occupancy: float = 0.0) -> p.Candidates:
-    hand = model.hand
-    spreads = list(hand.spread_names)
-    joint_names = list(model.arm_joints) + list(hand.joint_names)
-    c = result.candidates
-    n = len(c)
-    q = np.array([np.r_[x.q_arm, x.q_hand] for x in c]).reshape(n, len(joint_names))
-    T = np.array([x.T_world_palm for x in c]).reshape(n, 4, 4)
-    return candidates_to_wire(robot, joint_names, spreads, q, T, [spreads.index(x.spread) for x in c],
-                              [x.opening for x in c], [x.point_index for x in c],
-                              funnel_to_wire(result.funnel, len(spreads), ms_occupancy))
-
-
 CONFIG = SearchConfig
+
+
+def _obstacle(scene: p.Scene):
+    """The scene's coal octree and the milliseconds it took to build."""
+    t0 = time.perf_counter()
+    obstacle = obstacle_from_points(np.asarray(scene.cloud.points, np.float64))
+    return obstacle, (time.perf_counter() - t0) * 1e3
+
+
+def _to_wire(robot: str, model: RobotModel, result: SearchResult, ms_occupancy: float) -> p.Candidates:
+    funnel = funnel_to_wire(result.funnel, len(model.hand.spread_names), ms_occupancy)
+    return candidates_to_wire(robot, model, result.candidates, funnel)
 
 
 class SearchHandler:
@@ -69,9 +48,7 @@ class SearchHandler:
 
     def expand(self, request: p.ExpandRequest, ctx: CallContext) -> p.Candidates:
         robot = self.robots.get(request.robot)
-        t0 = time.perf_counter()
-        obstacle = obstacle_from_points(np.asarray(request.scene.cloud.points, np.float64))
-        ms_occupancy = (time.perf_counter() - t0) * 1e3
+        obstacle, ms_occupancy = _obstacle(request.scene)
         cone = request.approach_cone
         ws = request.workspace
         try:
@@ -86,9 +63,27 @@ class SearchHandler:
                             segment_ids=np.asarray(request.scene.grasp_segments))
         except SearchError as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, str(e), stage="search") from None
-        wire = result_to_wire(request.robot, robot.model, result, ms_occupancy)
+        wire = _to_wire(request.robot, robot.model, result, ms_occupancy)
         self._log(ctx, wire)
         return wire
+
+    def propose(self, request: p.ProposeRequest, ctx: CallContext) -> p.Candidates:
+        robot = self.robots.get(request.robot)
+        scene = request.scene
+        segment = proposal_segment(scene, request.target)
+        points = np.asarray(scene.cloud.points, np.float64)[np.asarray(scene.labels) == segment]
+        obstacle, ms_occupancy = _obstacle(scene)
+        try:
+            proposal = propose(points, obstacle, robot.model, request.strategy, self.config, seed=request.seed)
+        except SearchError as e:
+            raise p.ProtocolError(p.ErrorCode.NO_CANDIDATES, f"{request.strategy} planner: {e}",
+                                  stage="propose") from None
+        if proposal.component is not None:
+            ctx.log.points("world/component", proposal.component.points, colors=[255, 120, 0], radii=0.004)
+        T = proposal.poses
+        if T.shape[0]:
+            ctx.log.arrows("world/proposals/out", T[:, :3, 3], 0.08 * T[:, :3, 2], colors=[255, 0, 200])
+        return _to_wire(request.robot, robot.model, proposal.result, ms_occupancy)
 
     def _log(self, ctx: CallContext, c: p.Candidates) -> None:
         if not ctx.log.enabled or len(c) == 0:
@@ -103,6 +98,7 @@ class SearchHandler:
 def build(ctx: BuildContext, config: SearchConfig = SearchConfig()) -> Service:
     caller = Caller(ctx.session)
     handler = SearchHandler(RobotCache(caller, ctx.builtin_robots), config)
-    return Service(ctx.session, "search", ctx.instance, [Verb("expand", p.ExpandRequest, handler.expand)],
+    return Service(ctx.session, "search", ctx.instance,
+                   [Verb("expand", p.ExpandRequest, handler.expand), Verb("propose", p.ProposeRequest, handler.propose)],
                    workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                    closers=[caller.close])

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import minimize
 from sklearn.neighbors import KDTree
 
-from .errors import SelectionError
+from .errors import SearchError
 
 __all__ = ["SpectralConfig", "SpectralResult", "self_tuning_spectral"]
 
@@ -39,9 +39,9 @@ class SpectralConfig:
 
     def __post_init__(self) -> None:
         if self.k_scale < 1 or self.max_groups < 2 or self.max_points < 2 * self.max_groups:
-            raise SelectionError("need k_scale >= 1, max_groups >= 2 and max_points >= 2 * max_groups")
+            raise SearchError("need k_scale >= 1, max_groups >= 2 and max_points >= 2 * max_groups")
         if not self.quality_tol >= 0.0:
-            raise SelectionError("quality_tol must be >= 0")
+            raise SearchError("quality_tol must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ def self_tuning_spectral(points: np.ndarray, config: SpectralConfig = SpectralCo
     """Cluster (N, d) points; seeded and deterministic. N < 3 gives one group."""
     p = np.asarray(points, dtype=float)
     if p.ndim != 2 or not np.all(np.isfinite(p)):
-        raise SelectionError(f"spectral clustering needs finite (N, d) points, got shape {p.shape}")
+        raise SearchError(f"spectral clustering needs finite (N, d) points, got shape {p.shape}")
     n = len(p)
     if n < 3:
         return SpectralResult(labels=np.zeros(n, dtype=int), n_groups=1, quality={})

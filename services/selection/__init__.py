@@ -1,53 +1,35 @@
-"""Grasp selection: local point-cloud features, the logistic model, and the orthogonal, componentwise and
-random planners (seeds 000 ch. 5, 001, 002). Pure numpy cores; no Zenoh, pydantic or Rerun."""
+"""Grasp selection: local point-cloud features, the logistic model, and the rankings it serves -- by P(good)
+or the random baseline (seeds 000 ch. 5, 001). Candidates come from search (``robot_model.candidate``); the
+hand numbers from ``robot_model.hand_geometry``. Pure numpy cores; no Zenoh, pydantic or Rerun."""
 
-from .componentwise import (Component, ComponentwiseConfig, LineModel, best_component, componentwise_grasps,
-                            line_models)
 from .errors import SelectionError
 from .features import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, CloudIndex, FeatureConfig, compute_features,
                        feature_names)
-from .geometry import HandGeometry
 from .model import (MODEL_FORMAT, MODEL_VERSION, CrossValidation, SelectionModel, TrainConfig, cross_validate,
                     load_model, save_model, score, train)
-from .orthogonal import (OrthogonalConfig, PalmTarget, PrincipalAxes, orthogonal_grasps, principal_axes,
-                         stack_poses)
-from .random_baseline import random_choice, random_ranking
-from .spectral import SpectralConfig, SpectralResult, self_tuning_spectral
+from .ranking import RANKERS, RankerName, random_choice, random_ranking, ranking_by_score
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
     "FEATURE_NAMES",
     "MODEL_FORMAT",
     "MODEL_VERSION",
+    "RANKERS",
     "CloudIndex",
-    "Component",
-    "ComponentwiseConfig",
     "CrossValidation",
     "FeatureConfig",
-    "HandGeometry",
-    "LineModel",
-    "OrthogonalConfig",
-    "PalmTarget",
-    "PrincipalAxes",
+    "RankerName",
     "SelectionError",
     "SelectionModel",
-    "SpectralConfig",
-    "SpectralResult",
     "TrainConfig",
-    "best_component",
-    "componentwise_grasps",
     "compute_features",
     "cross_validate",
     "feature_names",
-    "line_models",
     "load_model",
-    "orthogonal_grasps",
-    "principal_axes",
     "random_choice",
     "random_ranking",
+    "ranking_by_score",
     "save_model",
     "score",
-    "self_tuning_spectral",
-    "stack_poses",
     "train",
 ]

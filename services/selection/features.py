@@ -58,8 +58,9 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+
 from .errors import SelectionError
-from .geometry import HandGeometry
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
@@ -358,6 +359,8 @@ def compute_features(
         openings = np.asarray(openings, dtype=float)
         if openings.shape != (m,):
             raise SelectionError(f"openings must have shape ({m},), got {openings.shape}")
+        if not np.all((openings >= 0.0) & (openings <= 1.0)):
+            raise SelectionError("openings must lie in [0, 1] (0 = fully open, 1 = closed)")
         tip = hand_geom.fingertip_extension(openings)
     if m == 0:
         return np.zeros((0, len(feature_names(config))))
