@@ -20,6 +20,7 @@ import numpy as np
 from stairgrasp import protocol as p
 
 from ..convert import candidate_at
+from ..recorder import NullLog, RequestLog
 from ..robots import RobotCache
 from ..runtime import Caller, RemoteError
 
@@ -91,7 +92,8 @@ class Pipeline:
                               "(e.g. robot='stair2') when sending your own cloud", stage="capture")
 
     # --- the request ----------------------------------------------------------------------------------------
-    def run(self, request: p.GraspRequest, state: RequestState, publish: Publish, rlog) -> p.GraspResult:
+    def run(self, request: p.GraspRequest, state: RequestState, publish: Publish,
+            rlog: RequestLog | NullLog) -> p.GraspResult:
         budget = request.time_budget_s
         stage_ms: dict[str, float] = {}
 
