@@ -13,13 +13,17 @@ import hashlib
 import json
 import logging
 import threading
-from dataclasses import dataclass
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from stairgrasp import protocol as p
 from stairgrasp.services.robot_model.entry import RobotEntry
 from stairgrasp.services.robot_model.hand import HandModel
+
+if TYPE_CHECKING:  # for the annotations only
+    from stairgrasp.services.robot_model import RobotModel
+    from stairgrasp.services.runtime import Caller
 
 __all__ = ["describe_entry", "LoadedRobot", "RobotCache", "description_hash"]
 
@@ -52,18 +56,18 @@ def describe_entry(entry: RobotEntry) -> p.RobotDescription:
 class LoadedRobot:
     description: p.RobotDescription
     hand: HandModel
-    model: Any  # stairgrasp.services.robot_model.RobotModel (this thread's copy)
+    model: RobotModel  # this thread's copy
 
 
 class RobotCache:
     """Robot name -> loaded model, per thread; descriptions come from adapters when they are live."""
 
-    def __init__(self, caller: Any | None = None,
+    def __init__(self, caller: Caller | None = None,
                  builtin: Callable[[str], p.RobotDescription | None] | None = None) -> None:
-        self.caller = caller  # a stairgrasp.services.runtime.Caller, or None: built-in descriptions only
+        self.caller = caller  # None: built-in descriptions only
         self.builtin = builtin or (lambda robot: None)
         self._descriptions: dict[str, p.RobotDescription] = {}
-        self._models: dict[str, Any] = {}  # hash -> the master RobotModel
+        self._models: dict[str, RobotModel] = {}  # hash -> the master model
         self._lock = threading.Lock()
         self._local = threading.local()
 
