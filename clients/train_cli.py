@@ -12,8 +12,8 @@ __all__ = ["add_parser", "cmd_train"]
 
 def cmd_train(args: argparse.Namespace) -> int:
     if args.what == "perception":
+        from stairgrasp.clients.training.perception import rebuild_shipped_model
         from stairgrasp.services.perception.classifier import SHIPPED_MODEL_PATH
-        from stairgrasp.services.perception.training import rebuild_shipped_model
 
         out = Path(args.out) if args.out else SHIPPED_MODEL_PATH
         model = rebuild_shipped_model(out, seed=args.seed, n_scenes=args.scenes or 60)
@@ -21,7 +21,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"grasp-point model {model.version}: {len(model.feature_names)} features; "
               f"trained on {meta.get('n_scenes')} synthetic scenes (seed {args.seed})")
     else:
-        from stairgrasp.clients.training import train_selection
+        from stairgrasp.clients.training.selection import train_selection
 
         out = train_selection(out=Path(args.out) if args.out else None, seed=args.seed, n_scenes=args.scenes,
                               jobs=args.jobs, report=sys.stdout)

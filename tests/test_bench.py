@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from stairgrasp.clients.bench import SUITES, BenchOptions, run_suite
-from stairgrasp.clients.bench.objects import (CLUTTER_ENVIRONMENTS, DECLUTTER_LAYOUTS, ORTHOGONAL_OBJECTS,
-                                              SINGLE_CLASSES, clutter_scene, declutter_scene, orthogonal_scene,
-                                              single_scene)
+from stairgrasp.clients.catalogue import (CLUTTER_ENVIRONMENTS, DECLUTTER_LAYOUTS, ORTHOGONAL_OBJECTS,
+                                         SINGLE_CLASSES, clutter_scene, declutter_scene, orthogonal_scene,
+                                         single_scene)
 from stairgrasp.clients.bench.runner import trial_seed
 
 DESIGN_KEYS = ("suite", "robot", "strategy", "trials", "success_rate", "lift_rate", "per_object", "latency_ms")
@@ -45,7 +45,7 @@ def test_registry_lists_every_suite_and_exports_resolve() -> None:
     assert {"single", "clutter", "ablation", "selection-cv", "strategies", "orthogonal", "latency"} <= set(SUITES)
     for suite in SUITES.values():
         assert callable(importlib.import_module(suite).run)
-    for module in [*SUITES.values(), *(f"stairgrasp.clients.bench.{m}" for m in ("objects", "runner", "report"))]:
+    for module in [*SUITES.values(), *(f"stairgrasp.clients.bench.{m}" for m in ("runner", "report"))]:
         mod = importlib.import_module(module)
         for name in mod.__all__:
             assert hasattr(mod, name), f"{module}.__all__ names {name!r}, which it lacks"
@@ -178,3 +178,59 @@ def test_latency_end_to_end(tmp_path: Path) -> None:
     for key in DESIGN_KEYS:
         assert key in written
     assert result["latency_ms"].get("n", 0) + sum(result["failures"].values()) == 2
+
+
+MICRO = {  # the micro-benchmarks at their smallest: each runs, and says what it measured
+    "roundtrip": ({"n": 5}, {}),
+    "perceive": ({"frames": 1, "repeats": 1}, {}),
+    "search": ({"repeats": 1}, {}),
+    "features": ({"candidates": 40, "repeats": 1}, {}),
+    "planning": ({"scenes": 1}, {}),
+    "trials": ({}, {"trials": 1}),
+    "perception-precision": ({"scenes": 1, "tries": 1}, {}),
+}
+
+
+@pytest.mark.parametrize("suite", sorted(MICRO))
+def test_micro_benchmarks_run_with_their_options(suite: str, tmp_path: Path) -> None:
+    import os
+
+    params, kw = MICRO[suite]
+    if suite == "trials":
+        params = {"cpu": min(os.sched_getaffinity(0))}
+    before = os.sched_getaffinity(0)
+    result = run_suite(BenchOptions(suite=suite, json=str(tmp_path / "out.json"), params=tuple(params.items()),
+                                    **kw))  # type: ignore[arg-type]
+    assert os.sched_getaffinity(0) == before  # `trials` pins itself to one core while it measures, then unpins
+    written = json.loads((tmp_path / "out.json").read_text())
+    for key in DESIGN_KEYS:
+        assert key in written, f"{suite}: JSON lacks {key!r}"
+    assert written["options"]["params"]  # every option recorded, defaults filled in
+    assert result["markdown"].startswith(f"## {suite}")
+    if suite == "perception-precision":
+        sets = result["sets"]
+        assert sets["perceive"]["points"] > 0 and 0 <= sets["perceive"]["held"] <= sets["perceive"]["points"]
+        assert set(result["per_class"]) == {"cup"}  # scene 0 holds the first novel class
+
+
+def test_suite_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="takes no option frames"):
+        run_suite(BenchOptions(suite="single", params=(("frames", 2),)))
+    with pytest.raises(ValueError, match="allowed: prm, rrtconnect"):
+        run_suite(BenchOptions(suite="planning", params=(("planner", "astar"),)))
+
+
+def test_the_command_line_routes_suite_options() -> None:
+    import subprocess
+    import sys
+
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", *args], capture_output=True,
+                              text=True, timeout=300)
+
+    out = cli("perceive", "--frames", "1", "--repeats", "1", "--seed", "3")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("## perceive (1 frames x 1 repeats, 176 x 144, seed 3)")
+    out = cli("single", "--frames", "2")
+    assert out.returncode == 2 and "--frames is an option of perceive, not of single" in out.stderr
+    assert "--tries" in cli("--help").stdout

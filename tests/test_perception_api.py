@@ -14,7 +14,8 @@ from stairgrasp.services.perception import (
     PerceptionError,
     perceive,
 )
-from stairgrasp.services.perception.synthetic import look_at, random_scene, render_scene, swissranger_K
+from stairgrasp.adapters.stair2.camera import ToFConfig, camera_pose_looking_at, intrinsics
+from stairgrasp.clients.training.perception import random_scene, render_scene
 
 
 def test_all_names_resolve() -> None:
@@ -55,7 +56,7 @@ def test_top_k_follows_the_config(scene) -> None:
 
 
 def test_empty_table_gives_no_grasp_points() -> None:
-    T = look_at(np.array([0.05, 0.0, 1.45]), np.array([0.75, 0.0, 0.75]))
+    T = camera_pose_looking_at(np.array([0.05, 0.0, 1.45]), np.array([0.75, 0.0, 0.75]))
     s = render_scene([], T, np.random.default_rng(0))
     result = perceive(s, workspace=s.workspace)
     assert result.segments == () and len(result.grasp_points) == 0
@@ -67,8 +68,8 @@ def test_perceive_errors_are_typed(scene) -> None:
 
     class Frame:  # a camera looking at the sky: one wall-like patch far away, no support plane
         depth = np.where(np.arange(176)[None, :] < 40, 3.0, 0.0).repeat(144, axis=0).astype(np.float32)
-        K = swissranger_K()
-        T_world_camera = look_at(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]))
+        K = intrinsics(ToFConfig())
+        T_world_camera = camera_pose_looking_at(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]))
 
     with pytest.raises(NoSupportPlaneError) as info:
         perceive(Frame())

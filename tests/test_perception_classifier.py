@@ -21,13 +21,15 @@ from stairgrasp.services.perception import (
     perceive,
     save_model,
 )
-from stairgrasp.services.perception.synthetic import sample_box_surface, sample_cylinder_surface, random_scene
-from stairgrasp.services.perception.training import (
+from stairgrasp.clients.training.perception import (
     Dataset,
     build_dataset,
     graspable_proxy,
     label_scene_points,
+    random_scene,
     rebuild_shipped_model,
+    sample_box_surface,
+    sample_cylinder_surface,
     synthetic_training_scenes,
     train,
 )

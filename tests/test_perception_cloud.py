@@ -21,10 +21,10 @@ from stairgrasp.services.perception import (
     crop,
     depth_to_cloud,
 )
-from stairgrasp.services.perception.synthetic import look_at, swissranger_K
+from stairgrasp.adapters.stair2.camera import ToFConfig, camera_pose_looking_at, intrinsics
 
-K = swissranger_K()
-T = look_at(np.array([0.0, 0.0, 1.4]), np.array([0.8, 0.1, 0.75]))
+K = intrinsics(ToFConfig())  # the SwissRanger's 176 x 144, 47.5 x 39.6 deg
+T = camera_pose_looking_at(np.array([0.0, 0.0, 1.4]), np.array([0.8, 0.1, 0.75]))
 
 
 def _project(p_world: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,7 +55,7 @@ def test_back_projection_reprojects_onto_its_pixel_and_depth(seed: int, dropout:
 
 
 def test_flat_floor_seen_straight_down_is_at_z_zero() -> None:
-    T_down = look_at(np.array([0.0, 0.0, 2.0]), np.array([1e-6, 0.0, 0.0]))
+    T_down = camera_pose_looking_at(np.array([0.0, 0.0, 2.0]), np.array([1e-5, 0.0, 0.0]))  # (almost) straight down
     cloud = depth_to_cloud(np.full((144, 176), 2.0, np.float32), K, T_down)
     np.testing.assert_allclose(cloud.points_world[:, 2], 0.0, atol=1e-5)
 

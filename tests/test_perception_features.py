@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,7 +12,8 @@ from hypothesis import strategies as st
 from stairgrasp.services.perception import FEATURE_NAMES, ConfigError, FeatureConfig, grasp_point_features
 from stairgrasp.services.perception import perceive_geometry
 from stairgrasp.services.perception.features import _sym3_eig
-from stairgrasp.services.perception.synthetic import TABLE_TOP_Z, SyntheticCamera, look_at, render_scene
+from stairgrasp.adapters.stair2.camera import camera_pose_looking_at
+from stairgrasp.clients.training.perception import SYNTHETIC_CAMERA, TABLE_TOP_Z, render_scene
 
 Z = TABLE_TOP_Z
 BOX = ("box", [("box", (0.06, 0.06, 0.05), (0.75, 0.0, Z + 0.05), 0.0)])
@@ -35,8 +38,8 @@ def test_closed_form_eigen_matches_numpy(seed: int, rank: int) -> None:
 
 @pytest.fixture(scope="module")
 def box_features():
-    camera = SyntheticCamera(noise_sigma=0.0, dropout=0.0)
-    T = look_at(np.array([0.2, 0.0, 1.55]), np.array([0.75, 0.0, Z]))
+    camera = replace(SYNTHETIC_CAMERA, noise_sigma=0.0, dropout=0.0)
+    T = camera_pose_looking_at(np.array([0.2, 0.0, 1.55]), np.array([0.75, 0.0, Z]))
     scene = render_scene([BOX], T, np.random.default_rng(0), camera)
     geo = perceive_geometry(scene.depth, scene.K, scene.T_world_camera, workspace=scene.workspace)
     idx, X = grasp_point_features(geo.cloud, geo.point_segment, geo.heights, geo.segments, scene.depth, scene.K)

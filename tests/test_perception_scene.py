@@ -14,12 +14,8 @@ from stairgrasp.services.perception import (
     segment_objects,
 )
 from stairgrasp.services.perception.segment import connected_voxels
-from stairgrasp.services.perception.synthetic import (
-    TABLE_TOP_Z,
-    look_at,
-    random_scene,
-    render_scene,
-)
+from stairgrasp.adapters.stair2.camera import camera_pose_looking_at
+from stairgrasp.clients.training.perception import TABLE_TOP_Z, random_scene, render_scene
 
 Z = TABLE_TOP_Z
 KNOWN_OBJECTS = [
@@ -27,7 +23,7 @@ KNOWN_OBJECTS = [
     ("cylinder", [("cylinder", (0.04, 0.07, 0.0), (0.88, 0.08, Z + 0.07), 0.0)]),
     ("long box", [("box", (0.12, 0.03, 0.03), (0.62, 0.22, Z + 0.03), 0.5)]),
 ]
-T_CAM = look_at(np.array([0.05, 0.0, 1.45]), np.array([0.75, 0.0, Z]))
+T_CAM = camera_pose_looking_at(np.array([0.05, 0.0, 1.45]), np.array([0.75, 0.0, Z]))
 
 
 def _truth_visible_centroids(scene) -> np.ndarray:

@@ -224,3 +224,38 @@ def test_public_names_resolve(module: str) -> None:
 
     mod = importlib.import_module(f"stairgrasp.adapters.stair2.{module}")
     assert all(hasattr(mod, name) for name in mod.__all__)
+
+
+def test_removed_objects_leave_the_view_and_collide_with_nothing_but_the_floor() -> None:
+    import mujoco
+
+    from stairgrasp.adapters.stair2.world import WorldError
+
+    with SimWorld.from_scene("table_kitchen", seed=3) as w:  # with the robot
+        gone = ("bowl", "cup")
+        ids = [w.object_names.index(n) for n in gone]
+        mujoco.mj_forward(w.model, w.data)
+        _, hit, _ = w.camera.cast(w.data)
+        seen = w.object_of_geom[np.where(hit >= 0, hit, 0)][hit >= 0]
+        assert all((seen == k).sum() > 50 for k in ids)  # both in view before
+        plate_before = w.object_positions()[w.object_names.index("plate")]
+        w.remove_objects(list(gone))
+        w.step(int(round(1.5 / w.model.opt.timestep)))  # they drop to the floor and come to rest
+        _, hit, _ = w.camera.cast(w.data)
+        seen = w.object_of_geom[np.where(hit >= 0, hit, 0)][hit >= 0]
+        assert not np.isin(seen, ids).any()  # out of the camera's view
+        assert not np.isin(w.object_of_geom[np.where(hit >= 0, hit, 0)], ids).any()
+        floor = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        mine = np.isin(w.object_of_geom, ids)
+        for c in w.data.contact[: w.data.ncon]:
+            if mine[c.geom1] or mine[c.geom2]:
+                assert floor in (c.geom1, c.geom2), "a removed object touches something other than the floor"
+        pos = w.object_positions()
+        assert np.all(pos[ids, 2] < 0.1) and np.linalg.norm(pos[ids[0], :2] - pos[ids[1], :2]) > 0.3
+        w.step(200)
+        assert np.abs(w.object_positions()[ids] - pos[ids]).max() < 0.002  # at rest
+        assert np.linalg.norm(w.object_positions()[w.object_names.index("plate")] - plate_before) < 0.003
+        with pytest.raises(WorldError, match="teapot"):
+            w.remove_objects(["teapot"])
+        w.reset(seed=3)  # a reset puts them back on the table
+        assert np.all(np.abs(w.object_lowest_z() - w.table_top_z) < 0.004)

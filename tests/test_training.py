@@ -9,17 +9,17 @@ import pytest
 
 from stairgrasp.adapters.stair2.trials import Grasp, run_trial
 from stairgrasp.adapters.stair2.world import SimWorld
-from stairgrasp.clients.datasets import (
+from stairgrasp.clients.catalogue import SIZE_RANGES, TRAINING_CLASSES
+from stairgrasp.clients.simloop import stratified_order
+from stairgrasp.clients.training.selection import cv_table, default_holdout_path, load_holdout
+from stairgrasp.clients.training.selection_data import (
     Dataset,
     DatasetConfig,
     DatasetError,
     generate_selection_dataset,
-    object_spec,
     scene_samples,
-    stratified_order,
     training_scene,
 )
-from stairgrasp.clients.training import cv_table, default_holdout_path, load_holdout
 from stairgrasp.services.selection import FEATURE_NAMES, cross_validate, load_model, score
 from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
 
@@ -68,16 +68,21 @@ def test_same_seed_same_data_for_any_jobs(tiny: Dataset) -> None:
 
 def test_objects_follow_the_class_ranges() -> None:
     rng = np.random.default_rng(0)
-    for kind, shape_type in (("plate", "plate"), ("bowl", "bowl"), ("block", "box"), ("cup", "cup")):
-        specs = [object_spec(kind, rng) for _ in range(5)]
-        assert all(s["shape"]["type"] == shape_type and 0.0 < s["friction"] <= 1.0 for s in specs)
+    types = {"plate": "plate", "bowl": "bowl", "block": "box", "cup": "cup"}
+    assert [c.name for c in TRAINING_CLASSES] == list(types)
+    for cls in TRAINING_CLASSES:
+        specs = [cls.build(rng) for _ in range(5)]
+        assert all(s["shape"]["type"] == types[cls.name] and 0.0 < s["friction"] <= 1.0 for s in specs)
+        lo, hi = SIZE_RANGES[cls.name]["density"]
+        assert all(lo <= s["density"] <= hi for s in specs)
         assert len({json.dumps(s["shape"], sort_keys=True) for s in specs}) == 5  # varied instances
     a, _ = training_scene(3, 7)
     b, _ = training_scene(3, 7)
     c, _ = training_scene(3, 7, stream=1)
     assert a == b and a != c
+    assert a.objects[0].name == "cup" and a.name == "train_3_0_7"  # class 7 mod 4, named after it
     with pytest.raises(DatasetError, match="unknown object class"):
-        object_spec("teapot", rng)
+        training_scene(3, 0, ("teapot",))
 
 
 def test_stratified_order_cycles_over_points() -> None:

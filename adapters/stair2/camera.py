@@ -11,6 +11,11 @@ camera coordinates into the world: ``p_world = T_world_camera @ [p_camera, 1]``.
 
 All rays of a frame are cast at once with ``mujoco.mj_multiRay`` (no OpenGL); MuJoCo returns the surface normal
 at each hit, which gives the incidence angle for the grazing-angle dropout.
+
+Two noise models (``ToFConfig.noise_on``): ``"range"`` (the simulated STAIR 2) adds the noise along the ray to
+the measured range, as a time-of-flight sensor measures it; ``"depth"`` (the perception training scenes) casts
+rays with a unit camera-z component, so the cast returns the z-depth itself, and adds the noise to it in
+float32. Either may lose returns at random (``dropout``, one uniform draw per pixel after the noise).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ __all__ = [
     "ToFCamera",
     "ToFConfig",
     "back_project",
+    "NOISE_MODELS",
     "camera_pose_looking_at",
     "intrinsics",
     "pixel_rays_camera",
@@ -34,6 +40,8 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+NOISE_MODELS = ("range", "depth")
 
 
 class CameraError(ValueError):
@@ -53,6 +61,9 @@ class ToFConfig:
             (grazing angles; 0.15 is about 81 degrees from the normal).
         see_robot: if False, pixels whose first hit is a robot geom are invalid (the robot is self-filtered,
             it still occludes what is behind it, as on the real sensor).
+        noise_on: ``"range"``: Gaussian noise on the range along the ray (float64); ``"depth"``: on the z-depth,
+            in float32, rays cast with unit camera-z component (module docstring).
+        dropout: probability that a return is lost at random, per pixel (0: none, and nothing is drawn).
     """
 
     width: int = 176
@@ -64,6 +75,8 @@ class ToFConfig:
     max_range: float = 5.0
     min_cos_incidence: float = 0.15
     see_robot: bool = False
+    noise_on: str = "range"
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.width > 0 and self.height > 0):
@@ -78,6 +91,10 @@ class ToFConfig:
             raise CameraError(f"need 0 <= min_range < max_range, got {self.min_range} .. {self.max_range}")
         if not 0.0 <= self.min_cos_incidence < 1.0:
             raise CameraError(f"min_cos_incidence must be in [0, 1), got {self.min_cos_incidence}")
+        if self.noise_on not in NOISE_MODELS:
+            raise CameraError(f"noise_on must be one of {NOISE_MODELS}, got {self.noise_on!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise CameraError(f"dropout must be in [0, 1), got {self.dropout}")
 
 
 @dataclass(frozen=True)
@@ -193,21 +210,24 @@ class ToFCamera:
             raise CameraError(f"robot_geoms must have shape ({self.model.ngeom},), got {self.robot_geoms.shape}")
         self.K = intrinsics(self.config)
         self._rays_camera = pixel_rays_camera(self.K, self.config.width, self.config.height)  # (H, W, 3)
-        unit_camera = self._rays_camera / np.linalg.norm(self._rays_camera, axis=-1, keepdims=True)
+        self._ray_length = np.linalg.norm(self._rays_camera, axis=-1)  # (H, W): |ray| per unit z-depth
+        unit_camera = self._rays_camera / self._ray_length[..., None]
         self._unit_world = np.ascontiguousarray(unit_camera.reshape(-1, 3) @ T[:3, :3].T)  # (H*W, 3)
+        if self.config.noise_on == "depth":  # unit camera-z rays: the cast distance is the z-depth
+            self._cast_world = np.ascontiguousarray(self._rays_camera.reshape(-1, 3) @ T[:3, :3].T)
+        else:  # unit rays: the cast distance is the range
+            self._cast_world = self._unit_world
         n = self._unit_world.shape[0]
         self._geomid = np.empty(n, dtype=np.int32)
         self._dist = np.empty(n, dtype=np.float64)
         self._normal = np.empty(3 * n, dtype=np.float64)
 
-    def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Noise-free ray cast: ray lengths (H, W) [m, -1 = no hit], hit geom ids (H, W), |cos incidence| (H, W).
-
-        ``data`` must have current kinematics (``mj_forward`` or a step since the last state change).
-        """
+    def _cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distances along the cast vectors (H, W) (ranges, or z-depths for ``noise_on == "depth"``; -1 = no
+        hit), hit geom ids (H, W), |cos incidence| (H, W)."""
         n = self._unit_world.shape[0]
         mujoco.mj_multiRay(
-            self.model, data, self.T_world_camera[:3, 3].copy(), self._unit_world.reshape(-1), None, True, -1,
+            self.model, data, self.T_world_camera[:3, 3].copy(), self._cast_world.reshape(-1), None, True, -1,
             self._geomid, self._dist, self._normal, n, self.config.max_range + 1.0,
         )
         normals = self._normal.reshape(-1, 3)
@@ -215,15 +235,45 @@ class ToFCamera:
         shape = (self.config.height, self.config.width)
         return self._dist.reshape(shape).copy(), self._geomid.reshape(shape).copy(), cos_incidence.reshape(shape)
 
+    def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Noise-free ray cast: ray lengths (H, W) [m, -1 = no hit], hit geom ids (H, W), |cos incidence| (H, W).
+
+        ``data`` must have current kinematics (``mj_forward`` or a step since the last state change).
+        """
+        dist, geomid, cos_incidence = self._cast(data)
+        if self.config.noise_on == "depth":
+            dist = np.where(geomid >= 0, dist * self._ray_length, -1.0)
+        return dist, geomid, cos_incidence
+
     def capture(self, data: mujoco.MjData) -> DepthFrame:
-        """A noisy frame with dropouts (no hit, out of range, grazing angle, robot pixels if filtered)."""
+        """A noisy frame with dropouts (no hit, out of range, grazing angle, robot pixels if filtered, random)."""
+        return self.capture_with_truth(data)[0]
+
+    def capture_with_truth(self, data: mujoco.MjData) -> tuple[DepthFrame, np.ndarray, np.ndarray]:
+        """``capture`` and its ground truth: the geom each pixel's ray hit first (H, W) int32 (-1 = nothing)
+        and the noise-free z-depth of every hit (H, W) float32 [m] (0 = no hit), before noise and dropouts."""
         cfg = self.config
-        ranges, geomid, cos_incidence = self.cast(data)
+        dist, geomid, cos_incidence = self._cast(data)
         hit = geomid >= 0
-        noisy = ranges + self.rng.normal(0.0, cfg.noise_sigma, size=ranges.shape) if cfg.noise_sigma > 0 else ranges
+        if cfg.noise_on == "depth":
+            ranges = np.where(hit, dist * self._ray_length, -1.0)
+            clean = np.where(hit, dist, 0.0).astype(np.float32)
+        else:
+            ranges = dist
+            clean = np.where(hit, ranges_to_depth(ranges, self._rays_camera), 0.0).astype(np.float32)
         valid = hit & (ranges >= cfg.min_range) & (ranges <= cfg.max_range) & (cos_incidence >= cfg.min_cos_incidence)
         if not cfg.see_robot:
             valid &= ~self.robot_geoms[np.where(hit, geomid, 0)]
-        depth = np.where(valid, ranges_to_depth(noisy, self._rays_camera), 0.0).astype(np.float32)
-        log.debug("ToF frame: %d of %d pixels valid", int(valid.sum()), valid.size)
-        return DepthFrame(depth=depth, K=self.K, T_world_camera=self.T_world_camera, stamp=float(data.time))
+        if cfg.noise_on == "depth":
+            noisy = (clean + self.rng.normal(0.0, cfg.noise_sigma, size=clean.shape).astype(np.float32)
+                     if cfg.noise_sigma > 0 else clean)
+            depth = np.where(valid, noisy, np.float32(0.0)).astype(np.float32)
+        else:
+            noisy = (ranges + self.rng.normal(0.0, cfg.noise_sigma, size=ranges.shape) if cfg.noise_sigma > 0
+                     else ranges)
+            depth = np.where(valid, ranges_to_depth(noisy, self._rays_camera), 0.0).astype(np.float32)
+        if cfg.dropout > 0:
+            depth[self.rng.random(depth.shape) < cfg.dropout] = 0.0
+        log.debug("ToF frame: %d of %d pixels valid", int((depth > 0).sum()), depth.size)
+        frame = DepthFrame(depth=depth, K=self.K, T_world_camera=self.T_world_camera, stamp=float(data.time))
+        return frame, geomid.astype(np.int32), clean

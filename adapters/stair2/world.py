@@ -14,12 +14,17 @@ degrees below horizontal. With the table top at 0.75 m the axis meets it at x = 
 the image spans it from x = 0.18 m to beyond its far edge (1.15 m), about +-0.5 m wide at its centre. The site ``tof_camera`` carries
 its frame with OpenCV axes (x right, y down, z forward); a MuJoCo camera ``tof_view`` (OpenGL axes) shows the
 same view in a viewer.
+
+``StaticWorld`` is the other world here: fixed primitive geoms (a floor, a table slab, objects given as parts
+in world coordinates), no robot and no physics, in which the same camera casts synthetic frames with their
+ground truth (the perception training scenes).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,17 +33,21 @@ import numpy as np
 
 from .camera import DepthFrame, ToFCamera, ToFConfig
 from .hand_control import set_hand as _set_hand
-from .objects import ObjectError, build_parts
+from .objects import ObjectError, Part, build_parts
 from .robot import BARRETT_HAND, MJCF_PATH, STAIR2
 from .scene import Pose2D, Scene, SceneError, load_scene, place_objects
 
-__all__ = ["CameraMount", "ROBOT_XML", "SimWorld", "WorldConfig", "WorldError", "build_world_spec"]
+__all__ = ["CameraMount", "LabelledFrame", "ROBOT_XML", "SimWorld", "StaticWorld", "WorldConfig", "WorldError",
+           "build_world_spec"]
 
 log = logging.getLogger(__name__)
 
 ROBOT_XML = MJCF_PATH
 GRAVITY = (0.0, 0.0, -9.81)
 ARM_JOINTS = STAIR2.arm_joints
+PARKED_XY = (-2.0, 2.5)  # where removed objects go: the floor behind the robot, out of the camera's view [m]
+PARKED_SPACING = 0.45  # [m] along -y between parked objects, so that they never touch
+PARKED_DROP_Z = 0.3  # [m] parked objects are dropped from this height onto the floor
 _GEOM_TYPES = {
     "box": mujoco.mjtGeom.mjGEOM_BOX,
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -303,7 +312,26 @@ class SimWorld:
         mujoco.mj_forward(m, d)
         self.step(int(round(self.config.settle_s / m.opt.timestep)))
         self._objects_rest = self.object_positions()
+        self._n_parked = 0
         return poses
+
+    def remove_objects(self, names: Sequence[str]) -> None:
+        """Take objects out of the world until the next ``reset``: each is parked at rest on the floor behind
+        the robot (``PARKED_XY``, out of the camera's view, out of reach of the robot and the table), the
+        parked ones ``PARKED_SPACING`` apart so that they never touch. Raises ``WorldError`` for an unknown
+        name. The objects are dropped from ``PARKED_DROP_Z``: step the world to let them land."""
+        unknown = [n for n in names if n not in self.object_names]
+        if unknown:
+            raise WorldError(f"no objects named {unknown} in the world; objects: {list(self.object_names)}")
+        d = self.data
+        for name in names:
+            k = self.object_names.index(name)
+            a, v = self._obj_qadr[k], self._obj_dadr[k]
+            d.qpos[a:a + 7] = (PARKED_XY[0], PARKED_XY[1] - PARKED_SPACING * self._n_parked, PARKED_DROP_Z,
+                               1.0, 0.0, 0.0, 0.0)
+            d.qvel[v:v + 6] = 0.0
+            self._n_parked += 1
+        mujoco.mj_forward(self.model, d)
 
     # ------------------------------------------------------------------ state
 
@@ -400,3 +428,90 @@ class SimWorld:
         """A time-of-flight frame of the current state."""
         mujoco.mj_forward(self.model, self.data)
         return self.camera.capture(self.data)
+
+
+@dataclass(frozen=True)
+class LabelledFrame:
+    """A depth frame with its ground truth.
+
+    Attributes:
+        frame: the camera's frame (noise and dropouts as configured).
+        object_image: (H, W) int32, the index of the object each pixel's ray hit first; -1 for the table,
+            the floor or nothing.
+        depth_clean: (H, W) float32 noise-free z-depth of every hit [m], 0 where nothing was hit.
+    """
+
+    frame: DepthFrame
+    object_image: np.ndarray
+    depth_clean: np.ndarray
+
+
+def _part_xml(p: Part, group: int) -> str:
+    """One primitive geom in MJCF text, lengths and quaternion to 1e-6."""
+    size = " ".join(f"{v:.6f}" for v in p.size)
+    pos = " ".join(f"{v:.6f}" for v in p.pos)
+    quat = " ".join(f"{v:.6f}" for v in p.quat_wxyz)
+    return f'<geom type="{p.kind}" size="{size}" pos="{pos}" quat="{quat}" group="{group}"/>'
+
+
+class StaticWorld:
+    """Fixed primitive geoms and no robot: a floor plane, a table slab and objects, cast by the ToF camera.
+
+    Nothing moves (no physics is stepped); the world exists to cast synthetic frames with their ground truth.
+    Use as a context manager or call ``close()``.
+
+    Args:
+        objects: per object, its parts (``objects.Part``: box, cylinder, sphere, capsule or ellipsoid; no
+            meshes) in *world* coordinates [m]; object ``k`` is index ``k`` of ``LabelledFrame.object_image``.
+        table_center: (x, y) of the table top's centre [m]; table_half_size: its half extents (x, y) [m].
+        table_top_z: the top surface's height [m]; table_half_thickness: half the slab's thickness [m].
+        floor_half_size: the floor plane's half extent [m] (rays beyond it see nothing).
+
+    The model is composed as MJCF text with lengths to 1e-6 m (the perception training scenes' format).
+    """
+
+    def __init__(self, objects: Sequence[Sequence[Part]], table_center: tuple[float, float] = (0.75, 0.0),
+                 table_half_size: tuple[float, float] = (0.35, 0.5), table_top_z: float = 0.75,
+                 table_half_thickness: float = 0.025, floor_half_size: float = 5.0) -> None:
+        cx, cy = table_center
+        hx, hy = table_half_size
+        if not (hx > 0 and hy > 0 and table_half_thickness > 0 and floor_half_size > 0):
+            raise WorldError(f"table and floor sizes must be positive, got table half size {table_half_size}, "
+                             f"half thickness {table_half_thickness}, floor half size {floor_half_size}")
+        bad = sorted({p.kind for parts in objects for p in parts} - (set(_GEOM_TYPES) - {"mesh"}))
+        if bad:
+            raise WorldError(f"a static world takes primitive parts only, got {bad}")
+        xml = [f'<geom type="plane" size="{floor_half_size} {floor_half_size} 0.1"/>',
+               f'<geom type="box" size="{hx} {hy} {table_half_thickness}" '
+               f'pos="{cx} {cy} {table_top_z - table_half_thickness}"/>']
+        for i, parts in enumerate(objects):
+            xml.append(f'<body name="obj{i}">' + "".join(_part_xml(p, 1) for p in parts) + "</body>")
+        try:
+            self.model = mujoco.MjModel.from_xml_string("<mujoco><worldbody>" + "".join(xml)
+                                                        + "</worldbody></mujoco>")
+        except ValueError as e:
+            raise WorldError(f"the static world does not compile: {e}") from e
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        # (ngeom,) object index of each geom: body 0 is the world (floor, table), object k is body k + 1
+        self.object_of_geom = (self.model.geom_bodyid - 1).astype(np.int32)
+        self.n_objects = len(objects)
+
+    def __enter__(self) -> StaticWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the model and data."""
+        self.__dict__.pop("data", None)
+        self.__dict__.pop("model", None)
+
+    def capture(self, T_world_camera: np.ndarray, config: ToFConfig, rng: np.random.Generator) -> LabelledFrame:
+        """A frame from a camera at ``T_world_camera`` (4, 4) (OpenCV axes) with sensor ``config``, its noise
+        drawn from ``rng``, and the frame's ground truth."""
+        camera = ToFCamera(self.model, T_world_camera, config, rng=rng)
+        frame, geomid, clean = camera.capture_with_truth(self.data)
+        object_image = np.where(geomid >= 0, self.object_of_geom[np.maximum(geomid, 0)], -1).astype(np.int32)
+        return LabelledFrame(frame, object_image, clean)

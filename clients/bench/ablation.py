@@ -22,11 +22,11 @@ SEED_SECTION_6_1 = {"naive": ("~5 (<= 20)", "~30% (1-2 good)", "< 50%"), "roll":
                     "full": ("~1000", "slightly < 30%", "~ +5% over roll")}
 DEFAULT_SCENES = 12
 SAMPLE = 10  # candidates tried per scene and mode
-ABLATION_STREAM = 11  # scene stream of clients/datasets.training_scene, apart from training (0)
+ABLATION_STREAM = 11  # scene stream of training_scene (clients/training/selection_data.py); training uses 0
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
-    from stairgrasp.clients.datasets import training_scene
+    from stairgrasp.clients.training.selection_data import training_scene
 
     n = options.trials or DEFAULT_SCENES
     trials = []

@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import argparse
 
-from .common import SUITES, BenchOptions, run_suite
+from .common import SUITES, BenchOptions, SuiteOption, run_suite, suite_options
 
 __all__ = ["add_parser", "cmd_bench"]
+
+
+def _own_options() -> dict[str, list[tuple[str, SuiteOption]]]:
+    """Flag -> [(suite, option)] over every suite's own options."""
+    flags: dict[str, list[tuple[str, SuiteOption]]] = {}
+    for suite in SUITES:
+        for o in suite_options(suite):
+            flags.setdefault(o.flag, []).append((suite, o))
+    return flags
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -14,9 +23,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError("--trials must be at least 1")
     if args.jobs < 1:
         raise ValueError("--jobs must be at least 1")
+    mine = {o.name for o in suite_options(args.suite)}
+    params = []
+    for flag, owners in _own_options().items():
+        name = owners[0][1].name
+        if hasattr(args, name):  # given on the command line (absent flags are not set)
+            if name not in mine:
+                raise ValueError(f"{flag} is an option of {', '.join(s for s, _ in owners)}, not of {args.suite}")
+            params.append((name, getattr(args, name)))
     options = BenchOptions(suite=args.suite, robot=args.robot, objects=args.objects, trials=args.trials,
                            seed=args.seed, strategy=args.strategy, json=args.json, jobs=args.jobs,
-                           out_dir=args.out, selection_model=args.selection_model)
+                           out_dir=args.out, selection_model=args.selection_model, params=tuple(params))
     result = run_suite(options)
     print(result.get("markdown", ""))
     return 0
@@ -38,4 +55,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="directory for the markdown table and the plot")
     p.add_argument("--selection-model", metavar="FILE",
                    help="score with this selection model file instead of the shipped one")
+    own = p.add_argument_group("options of single suites", "each names its suites and their defaults")
+    for flag, owners in _own_options().items():
+        first = owners[0][1]
+        where = "; ".join(f"{s}: {o.help}, default {o.default}" for s, o in owners)
+        own.add_argument(flag, type=first.type, choices=first.choices, default=argparse.SUPPRESS,
+                         metavar=None if first.choices else first.name.upper(), help=where)
     p.set_defaults(func=cmd_bench)

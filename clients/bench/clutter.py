@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from .common import BenchOptions
-from .objects import CLUTTER_ENVIRONMENTS, DECLUTTER_LAYOUTS, clutter_scene, declutter_scene
+from ..catalogue import CLUTTER_ENVIRONMENTS, DECLUTTER_LAYOUTS, clutter_scene, declutter_scene
 from .report import base_result, group_rates, pct, write_outputs
 from .runner import Trial, run_trials, trial_seed
 

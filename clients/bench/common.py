@@ -1,4 +1,10 @@
-"""What every suite shares: options, the suite registry, the JSON/markdown outputs."""
+"""What every suite shares: options, the suite registry, the JSON/markdown outputs.
+
+A suite is a module with ``run(options) -> dict`` (the JSON of DESIGN.md plus ``markdown``, the table the CLI
+prints). Suites with options of their own (the micro-benchmarks: ``--frames``, ``--repeats``, ...) declare them
+as ``OPTIONS`` (``SuiteOption``s); ``run_suite`` checks the given ones and fills in the defaults, and the suite
+reads them with ``options.param(name)``.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +12,12 @@ import importlib
 import json
 import platform
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-__all__ = ["BenchOptions", "SUITES", "run_suite", "machine", "write_json", "percentiles"]
+__all__ = ["BenchOptions", "SUITES", "SuiteOption", "run_suite", "suite_options", "machine", "write_json",
+           "percentiles"]
 
 # suite name -> module defining run(options) -> dict (the JSON of DESIGN.md)
 SUITES: dict[str, str] = {
@@ -21,7 +28,37 @@ SUITES: dict[str, str] = {
     "selection-cv": "stairgrasp.clients.bench.selection_cv",
     "strategies": "stairgrasp.clients.bench.strategies",
     "orthogonal": "stairgrasp.clients.bench.orthogonal",
+    # micro-benchmarks: one part of the system at a time, numbers only
+    "roundtrip": "stairgrasp.clients.bench.roundtrip",
+    "perceive": "stairgrasp.clients.bench.perceive",
+    "search": "stairgrasp.clients.bench.search",
+    "features": "stairgrasp.clients.bench.features",
+    "planning": "stairgrasp.clients.bench.planning",
+    "trials": "stairgrasp.clients.bench.trials",
+    "perception-precision": "stairgrasp.clients.bench.perception_precision",
 }
+
+
+@dataclass(frozen=True)
+class SuiteOption:
+    """An option of one suite: its flag (``--frames``), type, default, help and allowed values (None = any)."""
+
+    flag: str
+    type: type
+    default: Any
+    help: str
+    choices: tuple[Any, ...] | None = None
+
+    @property
+    def name(self) -> str:
+        return self.flag.lstrip("-").replace("-", "_")
+
+
+def suite_options(suite: str) -> tuple[SuiteOption, ...]:
+    """The options of a suite beyond the common ones (``OPTIONS`` of its module; none for most suites)."""
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; suites: {', '.join(sorted(SUITES))}")
+    return tuple(getattr(importlib.import_module(SUITES[suite]), "OPTIONS", ()))
 
 
 @dataclass(frozen=True)
@@ -36,6 +73,14 @@ class BenchOptions:
     jobs: int = 1
     out_dir: str | None = None  # markdown + PNG go here (default: bench-results/<suite>)
     selection_model: str | None = None  # a selection model file instead of the shipped one
+    params: tuple[tuple[str, Any], ...] = ()  # the suite's own options (name, value); ``run_suite`` fills defaults
+
+    def param(self, name: str) -> Any:
+        """The value of one of the suite's own options (``run_suite`` has filled in the defaults)."""
+        values = dict(self.params)
+        if name not in values:
+            raise ValueError(f"suite {self.suite!r} has no option {name!r}; given: {sorted(values)}")
+        return values[name]
 
     def __post_init__(self) -> None:
         if self.trials is not None and self.trials < 1:
@@ -67,8 +112,17 @@ def write_json(path: str | Path, data: dict) -> None:
 
 
 def run_suite(options: BenchOptions) -> dict:
-    if options.suite not in SUITES:
-        raise ValueError(f"unknown suite {options.suite!r}; suites: {', '.join(sorted(SUITES))}")
+    declared = {o.name: o for o in suite_options(options.suite)}
+    given = dict(options.params)
+    unknown = sorted(set(given) - set(declared))
+    if unknown:
+        allowed = ", ".join(o.flag for o in declared.values()) or "none"
+        raise ValueError(f"suite {options.suite!r} takes no option {', '.join(unknown)}; its own options: {allowed}")
+    for name, value in given.items():
+        o = declared[name]
+        if o.choices is not None and value not in o.choices:
+            raise ValueError(f"{o.flag} {value!r}; allowed: {', '.join(map(str, o.choices))}")
+    options = replace(options, params=tuple((n, given.get(n, o.default)) for n, o in declared.items()))
     module = importlib.import_module(SUITES[options.suite])
     result = module.run(options)
     result.setdefault("suite", options.suite)

@@ -8,7 +8,7 @@ import math
 from typing import Any
 
 from .common import BenchOptions
-from .objects import ORTHOGONAL_OBJECTS, orthogonal_scene
+from ..catalogue import ORTHOGONAL_OBJECTS, orthogonal_scene
 from .report import base_result, group_rates, pct, write_outputs
 from .runner import Trial, run_trials, trial_seed
 

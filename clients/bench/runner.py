@@ -14,16 +14,18 @@ scenes are ``Scene`` objects already. One trial kind per suite need:
   the chosen grasp once more as a fast trial from the same reset (``fast_held``: the grasp's own quality
   apart from its execution along the planned path);
 - ``declutter``: reset, then grasp until no object is left on the table or two grasps in a row failed
-  (VGN/GIGA); a held object is taken out of the world, the arm goes home between grasps;
+  (VGN/GIGA); a held object is taken out of the world (``SimWorld.remove_objects``), the arm goes home between
+  grasps;
 - ``ablation``: like ``grasp`` with the trial's search mode, and first the candidate set of that mode computed
-  with the search core on the same capture, ``sample`` of its candidates tried as fast trials from the same
-  reset (the share of good candidates, seed 000 section 6.1).
+  on the same capture as the services compute it (``clients/simloop.py``), ``sample`` of its candidates tried
+  as fast trials from the same reset (the share of good candidates, seed 000 section 6.1).
 """
 
 from __future__ import annotations
 
 import logging
 import multiprocessing
+import queue
 import sys
 import time
 import traceback
@@ -38,7 +40,6 @@ __all__ = ["Trial", "BenchRunError", "BenchWorker", "Progress", "run_trials", "t
 
 log = logging.getLogger(__name__)
 
-REMOVED_XY = (-2.0, 2.5)  # where taken-out objects are put, on the floor behind the robot, out of view [m]
 REQUEST_TIMEOUT_S = 60.0
 
 
@@ -166,66 +167,44 @@ class BenchWorker:
     def _fast_check(self, trial: Trial, chosen: Any) -> bool | None:
         """Whether the chosen grasp holds in a fast trial (the arm placed at the pre-grasp, no trajectory) from
         the same reset: the grasp's own quality, apart from the execution along the planned path."""
-        from stairgrasp.adapters.stair2.trials import Grasp, TrialConfig, run_trial
+        from stairgrasp.adapters.stair2.trials import Grasp
+        from stairgrasp.clients.simloop import try_candidates
 
         if chosen is None:
             return None
-        n_arm = self.adapter.n_arm
+        grasp = Grasp(np.asarray(chosen.q)[:self.adapter.n_arm], chosen.spread, float(chosen.opening))
         with self.adapter.lock:
-            self.adapter.world.reset(trial.scene, seed=trial.world_seed)
-            r = run_trial(self.adapter.world, Grasp(np.asarray(chosen.q)[:n_arm], chosen.spread,
-                                                    float(chosen.opening)), TrialConfig(), fast=True)
+            (_, r), = try_candidates(self.adapter.world, trial.world_seed, [grasp], scene=trial.scene)
         return bool(r.held)
 
-    def _take_out(self, names: list[str], n_removed: int) -> None:
-        """Put objects on the floor behind the robot, the arm home and the hand open; let things settle."""
-        import mujoco
-
+    def _take_out(self, names: list[str]) -> None:
+        """Take objects out of the world, the arm home and the hand open; let things settle."""
         world = self.adapter.world
-        m, d = world.model, world.data
         with self.adapter.lock:
-            for k, name in enumerate(names):
-                j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"obj_{name}_free")
-                qa, da = m.jnt_qposadr[j], m.jnt_dofadr[j]
-                d.qpos[qa:qa + 7] = (REMOVED_XY[0], REMOVED_XY[1] - 0.45 * (n_removed + k), 0.3, 1.0, 0.0, 0.0, 0.0)
-                d.qvel[da:da + 6] = 0.0
+            world.remove_objects(names)
             world.set_hand(np.zeros(len(world.hand_joint_names)))
             world.set_arm(np.asarray(world.config.home_q_arm))
-            world.step(int(round(0.4 / m.opt.timestep)))
+            world.step(int(round(0.4 / world.model.opt.timestep)))
 
     def _candidate_share(self, trial: Trial) -> dict[str, Any]:
         """The trial's search mode on a fresh capture: candidates, and the share held among ``sample`` of them."""
-        from stairgrasp.adapters.stair2.trials import Grasp, TrialConfig, run_trial
-        from stairgrasp.clients.datasets import stair2_robot, stratified_order
-        from stairgrasp.services.perception import perceive
-        from stairgrasp.services.robot_model import obstacle_from_points
-        from stairgrasp.services.search import SearchConfig, expand
+        from stairgrasp.clients.simloop import stair2_robot, stratified_order, try_candidates, world_candidates
 
-        robot = stair2_robot()
         world = self.adapter.world
         with self.adapter.lock:
             world.reset(trial.scene, seed=trial.world_seed)
-            result = perceive(world.capture())
-            cloud = np.asarray(result.cloud.points_world, np.float32).astype(np.float64)
-            gp = result.grasp_points
-            search = expand(np.asarray(gp.points_world, np.float32).astype(np.float64), obstacle_from_points(cloud),
-                            robot.model, config=SearchConfig(mode=trial.search_mode),
-                            segment_ids=np.asarray(gp.segment_ids))
-            cands = search.candidates
+            _, cands = world_candidates(world, stair2_robot(), trial.search_mode)
             order = stratified_order(np.array([c.point_index for c in cands], dtype=int),
                                      np.random.default_rng(trial.request_seed))
             tried = good = unreachable = 0
-            for k in order:
-                if tried >= trial.sample:
-                    break
-                c = cands[int(k)]
-                world.reset(seed=trial.world_seed)
-                r = run_trial(world, Grasp(np.asarray(c.q_arm), c.spread, float(c.opening)), TrialConfig(), fast=True)
+            for _, r in try_candidates(world, trial.world_seed, cands, order):  # trial.sample >= 1
                 if r.failure == "pregrasp":
                     unreachable += 1
                     continue
                 tried += 1
                 good += int(r.held)
+                if tried >= trial.sample:
+                    break
         return {"n_candidates": len(cands), "sampled": tried, "sampled_good": good, "unreachable": unreachable}
 
     def run(self, trial: Trial) -> dict[str, Any]:
@@ -255,7 +234,7 @@ class BenchWorker:
                 lowest = world.object_lowest_z()
             fell = [nm for nm, z in zip(world.object_names, lowest)
                     if nm not in removed and nm not in gone and z < world.table_top_z - 0.05]
-            self._take_out(gone + fell, len(removed))
+            self._take_out(gone + fell)
             removed += gone + fell
             if not gone and rec["held"]:
                 log.warning("trial %d: held, but no object is above the table", trial.index)
@@ -295,14 +274,14 @@ class Progress:
         self.stream.flush()
 
 
-def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, queue: Any) -> None:
+def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, outbox: Any) -> None:
     logging.basicConfig(level=logging.WARNING)
     try:
         with BenchWorker(robot, selection_model) as worker:
             for t in trials:
-                queue.put(("ok", worker.run(t)))
+                outbox.put(("ok", worker.run(t)))
     except BaseException:
-        queue.put(("error", traceback.format_exc()))
+        outbox.put(("error", traceback.format_exc()))
 
 
 def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", selection_model: str | None = None,
@@ -324,16 +303,16 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
                     bar.update(records[-1])
         return sorted(records, key=lambda r: r["index"])
     ctx = multiprocessing.get_context("spawn")
-    queue = ctx.Queue()
+    inbox = ctx.Queue()
     shards = [[t for k, t in enumerate(trials) if k % jobs == w] for w in range(min(jobs, len(trials)))]
-    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, queue), daemon=True) for s in shards]
+    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox), daemon=True) for s in shards]
     for pr in procs:
         pr.start()
     try:
         while len(records) < len(trials):
             try:
-                status, payload = queue.get(timeout=5.0)
-            except Exception:  # queue.Empty: check that the workers are alive
+                status, payload = inbox.get(timeout=5.0)
+            except queue.Empty:  # no record for a while: check that the workers are alive
                 dead = [pr for pr in procs if not pr.is_alive() and pr.exitcode not in (0, None)]
                 if dead:
                     raise BenchRunError(f"a benchmark worker died with exit code {dead[0].exitcode}") from None

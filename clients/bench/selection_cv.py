@@ -1,6 +1,6 @@
 """``bench selection-cv``: the 10-fold cross-validation of the selection model (seed 000 section 6.2; seed 001
-section 4) exactly as ``stairgrasp train selection`` runs it (``clients/training.py``): the training data
-generator (``clients/datasets.py``), balanced (``Dataset.balanced``), then ``services/selection/model
+section 4) exactly as ``stairgrasp train selection`` runs it (``clients/training/selection.py``): the training
+data generator (``clients/training/selection_data.py``), balanced (``Dataset.balanced``), then ``services/selection/model
 .cross_validate``, for the 19 features and for the 22 with contact normals. ``--trials N`` = N training scenes
 (default: training's ``DEFAULT_N_SCENES``); fewer than 8 scenes use a shorter trial budget per object (20
 trials) for CI."""
@@ -44,8 +44,8 @@ def _cv_dict(r: Any) -> dict[str, Any]:
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
-    from stairgrasp.clients.datasets import DatasetConfig, generate_selection_dataset
-    from stairgrasp.clients.training import DEFAULT_N_SCENES
+    from stairgrasp.clients.training.selection import DEFAULT_N_SCENES
+    from stairgrasp.clients.training.selection_data import DatasetConfig, generate_selection_dataset
     from stairgrasp.services.selection.model import SelectionError, cross_validate
 
     n = options.trials or DEFAULT_N_SCENES

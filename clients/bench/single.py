@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from .common import BenchOptions
-from .objects import SINGLE_CLASSES, single_scene
+from ..catalogue import SINGLE_CLASSES, single_scene
 from .report import base_result, group_rates, pct, write_outputs
 from .runner import Trial, run_trials, trial_seed
 

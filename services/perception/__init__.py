@@ -15,9 +15,10 @@ Decisions others rely on:
   with its segment id; points are scored on every 2nd pixel row and column (``score_stride``).
 - Occupancy: ``result.occupancy.collision_object()`` (everything, table included) is for the palm and the arm;
   ``collision_object(exclude_segment=target)`` drops the target's points, for the fingers, which may touch it.
-- The classifier's labels are a geometric proxy (``training.graspable_proxy``) to be validated by simulated
-  trials; ``training.rebuild_shipped_model(out)`` regenerates ``model/grasp_points.json`` deterministically.
-  ``training`` imports scikit-learn and is not imported here (inference is numpy only).
+- The classifier's labels are a geometric proxy (``graspable_proxy`` in ``clients/training/perception.py``)
+  to be validated by simulated trials; ``stairgrasp train perception`` regenerates ``model/grasp_points.json``
+  deterministically. Training (scikit-learn) and its synthetic scenes (MuJoCo) live in the clients; this
+  package holds the model's format, loading and scoring (numpy only).
 """
 
 from .classifier import (

@@ -4,7 +4,7 @@ Seed 000 section 5.4 (300 samples, 10 good + 10 bad per object, logistic regress
 001 section 4 (10-fold cross-validation: 85% test, 90% train accuracy, 14% false positives, 16% false
 negatives). ``train_selection``:
 
-1. generates the labelled candidates of ``n_scenes`` training scenes (``datasets.generate_selection_dataset``)
+1. generates the labelled candidates of ``n_scenes`` training scenes (``selection_data.generate_selection_dataset``)
    and balances good and bad globally (``Dataset.balanced``: the seed's set was balanced);
 2. cross-validates (10 folds) the 19 features and the 22 with contact normals, and prints the table beside
    the seed's numbers;
@@ -29,7 +29,7 @@ from typing import TextIO
 
 import numpy as np
 
-from .datasets import Dataset, DatasetConfig, generate_selection_dataset
+from .selection_data import Dataset, DatasetConfig, generate_selection_dataset
 
 __all__ = [
     "DEFAULT_N_HOLDOUT",

@@ -1,11 +1,13 @@
-"""The benchmark objects and scenes, built procedurally from the scene format's shape primitives.
+"""The object catalogue: every object class the benchmarks and the training draw, built procedurally from the
+scene format's shape primitives, and the scenes they are placed in.
 
-Every builder takes a seeded ``numpy.random.Generator`` and returns scene-file object entries (dicts of
-``adapters/stair2/scene.py``), so that every trial draws a new instance of its class and the same seed draws
-the same one. Lengths in metres, density in kg/m^3. Hollow or porous real objects (a helmet, a cardboard
-tube, a coil of wire) are solid primitives here, so their density is the *effective* one: the real object's
-mass over the primitive's volume (a 0.4 kg helmet as a 4-litre ellipsoid is 100 kg/m^3); friction stays at
-or below MuJoCo's default 1.0 (DESIGN.md).
+Every class (``ObjectClass``) has a builder that takes a seeded ``numpy.random.Generator`` and returns a
+scene-file object entry (a dict of ``adapters/stair2/scene.py``, without name and pose), so that every trial
+draws a new instance of its class and the same seed draws the same one; the shapes' geometry (shape -> MuJoCo
+parts) is the adapter's (``adapters/stair2/objects.py``). Lengths in metres, density in kg/m^3. Hollow or
+porous real objects (a helmet, a cardboard tube, a coil of wire) are solid primitives here, so their density is
+the *effective* one: the real object's mass over the primitive's volume (a 0.4 kg helmet as a 4-litre
+ellipsoid is 100 kg/m^3); friction stays at or below MuJoCo's default 1.0 (DESIGN.md).
 
 - ``SINGLE_CLASSES``: the 13 novel classes of seed 000 Table 6.1 with its sizes (section 6.3: *small* fits in
   the hand, *medium* is about 1.5-3 times the hand, *large* is bigger). The BarrettHand's palm is about
@@ -15,6 +17,14 @@ or below MuJoCo's default 1.0 (DESIGN.md).
   pools of seed 000 Table 6.2, placed close or touching (section 6.4: "more than 5 objects").
 - ``DECLUTTER_LAYOUTS``: ``pile`` and ``packed`` rounds of 5 objects in the style of VGN/GIGA.
 - ``ORTHOGONAL_OBJECTS``: the 19 objects of seed 002 Table I (its indices 1-19), hand-sized.
+- ``TRAINING_CLASSES``: the selection model's training classes (seed 001 section 4: plates, bowls, wooden
+  blocks, cylindrical cups) with their instance ranges ``SIZE_RANGES``.
+- ``NOVEL_CLASSES``: classes the grasp-point classifier never saw (its synthetic training scenes hold boxes,
+  solid cylinders, plates and bowls): the perception-precision benchmark's test objects.
+
+Scenes: ``scene_document`` (the ``table_box`` scene's table and region with given objects), the suites'
+``single_scene``, ``clutter_scene``, ``declutter_scene``, ``orthogonal_scene``, and ``stream_scene`` (scene
+``index`` of a seeded stream, one object of a cycled class: training, held-out and benchmark streams).
 """
 
 from __future__ import annotations
@@ -26,25 +36,32 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "BenchObjectError",
+    "CatalogueError",
     "ObjectClass",
     "SINGLE_CLASSES",
     "CLUTTER_ENVIRONMENTS",
     "DECLUTTER_LAYOUTS",
+    "DECLUTTER_GAP",
     "ORTHOGONAL_OBJECTS",
+    "SIZE_RANGES",
+    "TRAINING_CLASSES",
+    "NOVEL_CLASSES",
+    "all_classes",
+    "class_named",
     "scene_document",
     "volume",
     "single_scene",
     "clutter_scene",
     "declutter_scene",
     "orthogonal_scene",
+    "stream_scene",
 ]
 
 Builder = Callable[[np.random.Generator], dict[str, Any]]
 
 
-class BenchObjectError(ValueError):
-    """A benchmark object or scene request is malformed (unknown class, bad count)."""
+class CatalogueError(ValueError):
+    """An object or scene request is malformed (unknown class, bad count)."""
 
 
 @dataclass(frozen=True)
@@ -307,6 +324,87 @@ ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
 a U of thinner bars, the coil a flat ring."""
 
 # ------------------------------------------------------------------------------------------------------------
+# the selection model's training classes (seed 001 section 4) and the perception benchmark's novel classes
+
+SIZE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
+    # lengths [m], density [kg/m^3], friction (MuJoCo's sliding coefficient, <= 1.0)
+    # plates: thicker than the 12 mm default; at 12 mm no candidate clears the table (search finds none)
+    "plate": {"radius": (0.07, 0.12), "thickness": (0.015, 0.025), "density": (800.0, 1200.0)},
+    "bowl": {"radius": (0.055, 0.09), "height": (0.045, 0.08), "base_fraction": (0.5, 0.65),
+             "wall": (0.005, 0.008), "density": (1000.0, 2400.0)},
+    "block": {"x": (0.04, 0.08), "y": (0.06, 0.14), "z": (0.05, 0.14), "density": (500.0, 800.0)},
+    "cup": {"radius": (0.03, 0.05), "height": (0.07, 0.12), "wall": (0.004, 0.006), "density": (900.0, 2400.0)},
+    "all": {"friction": (0.5, 0.9)},
+}
+"""Instance ranges of the training classes: plastic plates, plastic to ceramic bowls and cups, wooden blocks."""
+
+
+def _training(kind: str) -> Builder:
+    def build(rng: np.random.Generator) -> dict[str, Any]:
+        r = SIZE_RANGES[kind]
+        if kind == "plate":
+            shape = {"type": "plate", "radius": _u(rng, *r["radius"]), "thickness": _u(rng, *r["thickness"])}
+        elif kind == "bowl":
+            radius = _u(rng, *r["radius"])
+            shape = {"type": "bowl", "radius": radius, "height": _u(rng, *r["height"]),
+                     "base_radius": round(radius * _u(rng, *r["base_fraction"]), 4), "wall": _u(rng, *r["wall"])}
+        elif kind == "block":
+            shape = {"type": "box", "size": [_u(rng, *r["x"]), _u(rng, *r["y"]), _u(rng, *r["z"])]}
+        else:
+            shape = {"type": "cup", "radius": _u(rng, *r["radius"]), "height": _u(rng, *r["height"]),
+                     "wall": _u(rng, *r["wall"])}
+        return {"shape": shape, "density": _u(rng, *r["density"]),
+                "friction": _u(rng, *SIZE_RANGES["all"]["friction"])}
+    return build
+
+
+TRAINING_CLASSES: tuple[ObjectClass, ...] = tuple(ObjectClass(k, "-", _training(k))
+                                                  for k in ("plate", "bowl", "block", "cup"))
+"""The selection model's training classes (seed 001 section 4: plates, bowls, cylindrical cups, wooden blocks;
+seed 000 section 5.4 the first three), drawn from ``SIZE_RANGES``, cycled by scene index."""
+
+_NOVEL_SHAPES: dict[str, Callable[[np.random.Generator], dict[str, Any]]] = {
+    "cup": lambda r: {"type": "cup", "radius": _u(r, 0.03, 0.05), "height": _u(r, 0.07, 0.12)},
+    "L": lambda r: {"type": "L", "length": _u(r, 0.14, 0.2), "width": _u(r, 0.03, 0.045),
+                    "thickness": _u(r, 0.02, 0.04)},
+    "U": lambda r: {"type": "U", "length": _u(r, 0.14, 0.2), "width": _u(r, 0.03, 0.045),
+                    "thickness": _u(r, 0.02, 0.04)},
+    "capsule": lambda r: {"type": "capsule", "radius": _u(r, 0.02, 0.035), "length": _u(r, 0.08, 0.16)},
+    "ellipsoid": lambda r: {"type": "ellipsoid", "radii": [_u(r, 0.03, 0.05), _u(r, 0.04, 0.07),
+                                                           _u(r, 0.03, 0.05)]},
+    "sphere": lambda r: {"type": "sphere", "radius": _u(r, 0.03, 0.045)},
+}
+
+
+def _novel(kind: str) -> Builder:
+    def build(rng: np.random.Generator) -> dict[str, Any]:  # plastic, or wood for the bars; density drawn first
+        density = _u(rng, 500.0, 800.0) if kind in ("L", "U") else _u(rng, 300.0, 1100.0)
+        return {"shape": _NOVEL_SHAPES[kind](rng), "density": density, "friction": _u(rng, 0.5, 0.9)}
+    return build
+
+
+NOVEL_CLASSES: tuple[ObjectClass, ...] = tuple(ObjectClass(k, "-", _novel(k)) for k in _NOVEL_SHAPES)
+"""Classes the grasp-point classifier never saw (cup, L, U, capsule, ellipsoid, sphere), cycled by scene index
+in the perception-precision benchmark."""
+
+
+def all_classes() -> dict[str, tuple[ObjectClass, ...]]:
+    """Every class of the catalogue by family (``single``, ``clutter:<env>``, ``declutter:<layout>``,
+    ``orthogonal``, ``training``, ``novel``)."""
+    return {"single": SINGLE_CLASSES, **{f"clutter:{k}": v for k, v in CLUTTER_ENVIRONMENTS.items()},
+            **{f"declutter:{k}": v for k, v in DECLUTTER_LAYOUTS.items()}, "orthogonal": ORTHOGONAL_OBJECTS,
+            "training": TRAINING_CLASSES, "novel": NOVEL_CLASSES}
+
+
+def class_named(classes: tuple[ObjectClass, ...], name: str) -> ObjectClass:
+    """The class called ``name`` in a family. Raises ``CatalogueError`` naming the allowed ones."""
+    for c in classes:
+        if c.name == name:
+            return c
+    raise CatalogueError(f"unknown object class {name!r}; allowed: {[c.name for c in classes]}")
+
+
+# ------------------------------------------------------------------------------------------------------------
 # scenes
 
 
@@ -338,9 +436,9 @@ def clutter_scene(environment: str, rng: np.random.Generator, n_objects: int = 6
     """``n_objects`` (> 5, seed 000 section 6.4) of an environment's pool placed close or touching (gap 2 cm).
     Returns (document, class name of each object)."""
     if environment not in CLUTTER_ENVIRONMENTS:
-        raise BenchObjectError(f"unknown environment {environment!r}; allowed: {sorted(CLUTTER_ENVIRONMENTS)}")
+        raise CatalogueError(f"unknown environment {environment!r}; allowed: {sorted(CLUTTER_ENVIRONMENTS)}")
     if not 2 <= n_objects <= 10:
-        raise BenchObjectError(f"n_objects must be in [2, 10], got {n_objects}")
+        raise CatalogueError(f"n_objects must be in [2, 10], got {n_objects}")
     pool = CLUTTER_ENVIRONMENTS[environment]
     start = int(rng.integers(len(pool)))
     classes = [pool[(start + k) % len(pool)] for k in range(n_objects)]
@@ -352,7 +450,7 @@ def declutter_scene(layout: str, rng: np.random.Generator, n_objects: int = 5) -
     """A declutter round's ``n_objects`` (5 as in VGN/GIGA) in a ``pile`` or ``packed`` layout, in a smaller
     region (0.45-0.70 x -0.15-0.15 m) so that they crowd. Returns (document, class names)."""
     if layout not in DECLUTTER_LAYOUTS:
-        raise BenchObjectError(f"unknown layout {layout!r}; allowed: {sorted(DECLUTTER_LAYOUTS)}")
+        raise CatalogueError(f"unknown layout {layout!r}; allowed: {sorted(DECLUTTER_LAYOUTS)}")
     pool = DECLUTTER_LAYOUTS[layout]
     classes = [pool[int(k)] for k in rng.integers(len(pool), size=n_objects)]
     objs = [{"name": f"o{k}", **c.build(rng)} for k, c in enumerate(classes)]
@@ -366,3 +464,19 @@ def orthogonal_scene(cls: ObjectClass, rng: np.random.Generator, yaw: float) -> 
     obj = {"name": "target", **cls.build(rng),
            "pose": {"x": _u(rng, 0.52, 0.68), "y": _u(rng, -0.15, 0.15), "yaw": round(float(yaw), 4)}}
     return scene_document(f"orthogonal_{cls.name.split()[0]}", [obj])
+
+
+def stream_scene(seed: int, stream: int, index: int, classes: tuple[ObjectClass, ...],
+                 name: str) -> tuple[Any, int]:
+    """Scene ``index`` of a seed's ``stream``: (``Scene`` named ``name`` with one object of class
+    ``classes[index % len]``, named after its class, at a random pose on the ``table_box`` table and region;
+    world seed). The object generator and the world seed are the two children of ``SeedSequence([seed, stream,
+    index])``, so streams (training, held-out sets, benchmarks) are independent."""
+    from stairgrasp.adapters.stair2.scene import scene_from_dict
+
+    if not classes:
+        raise CatalogueError("stream_scene needs at least one class")
+    object_seq, world_seq = np.random.SeedSequence([int(seed), int(stream), int(index)]).spawn(2)
+    cls = classes[index % len(classes)]
+    obj = {"name": cls.name, **cls.build(np.random.default_rng(object_seq))}
+    return scene_from_dict(scene_document(name, [obj])), int(world_seq.generate_state(1)[0])

@@ -1,6 +1,6 @@
-"""Benchmark: grasp-motion planning alone on the WAM, single-object scenes.
+"""``bench planning``: grasp-motion planning alone on the WAM, single-object scenes.
 
-    .venv/bin/python bench/planning.py [--scenes 20] [--planner prm|rrtconnect] [--seed 0]
+    stairgrasp bench planning [--scenes 20] [--planner prm|rrtconnect] [--seed 0]
 
 Each scene is a table (1 cm point grid at z = 0.75 m) with one block (6 x 10 x 12 cm) at a random pose in the
 demo's placement region; candidates come from the search (full mode) on the block's top centre, ranked as
@@ -15,15 +15,20 @@ and the roadmap counters and how often a candidate below the best was used. Goal
 
 from __future__ import annotations
 
-import argparse
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from stairgrasp.adapters.registry import get_robot
-from stairgrasp.services.planning import GraspPlanner, NoPathError, PlanningConfig, PlanningScene
-from stairgrasp.services.robot_model import RobotModel
-from stairgrasp.services.search import SearchConfig, expand
+from .common import BenchOptions, SuiteOption
+
+if TYPE_CHECKING:
+    from stairgrasp.services.planning import GraspPlanner, PlanningScene
+
+__all__ = ["OPTIONS", "run"]
+
+OPTIONS = (SuiteOption("--scenes", int, 20, "scenes"),
+           SuiteOption("--planner", str, "prm", "the planner", ("prm", "rrtconnect")))
 
 
 def grid(lo, hi, step: float = 0.01) -> np.ndarray:
@@ -57,7 +62,15 @@ def timed_states(planner: GraspPlanner, scene: PlanningScene, n: int = 300) -> f
     return (time.perf_counter() - t) * 1e3 / n
 
 
-def main(n_scenes: int, planner_name: str, seed: int) -> None:
+def run(options: BenchOptions) -> dict[str, Any]:
+    from stairgrasp.adapters.registry import get_robot
+    from stairgrasp.services.planning import GraspPlanner, NoPathError, PlanningConfig, PlanningScene
+    from stairgrasp.services.robot_model import RobotModel
+    from stairgrasp.services.search import SearchConfig, expand
+
+    n_scenes, planner_name, seed = options.param("scenes"), options.param("planner"), options.seed
+    if n_scenes < 1:
+        raise ValueError(f"--scenes must be >= 1, got {n_scenes}")
     robot = get_robot("stair2")
     home = np.clip(np.array(robot.home_q), -np.inf, 3.0)  # the entry's J4 3.13 exceeds the MJCF's 3.1 limit
     model = RobotModel.from_mjcf(robot.mjcf_path, robot.hand, robot.arm_joints, home)
@@ -86,25 +99,26 @@ def main(n_scenes: int, planner_name: str, seed: int) -> None:
                 continue
             out.append((time.perf_counter() - t) * 1e3)
             fallbacks += (out is warm) and plan.rank > 0
-    print(f"planner {planner_name}: {len(cases)} scenes with candidates of {n_scenes}")
-    print(f"  cold (fresh roadmap): {percentiles(cold)}")
-    print(f"  warm (kept roadmap):  {percentiles(warm)}")
-    if config.planner == "prm":
+    lines = [f"planner {planner_name}: {len(cases)} scenes with candidates of {n_scenes}",
+             f"  cold (fresh roadmap): {percentiles(cold)}",
+             f"  warm (kept roadmap):  {percentiles(warm)}"]
+    if config.planner == "prm" and cases:
         rm = kept.roadmap
-        print(f"  kept roadmap: {rm.stats}")
+        lines.append(f"  kept roadmap: {rm.stats}")
         # why lazy: OMPL's (non-lazy) PRM would validate every edge of a roadmap this size for each new scene
         states = int(np.sum(np.ceil(rm.lengths / config.resolution)))
         per_state = timed_states(kept, cases[-1][0])
-        print(f"  eager re-validation per scene: {len(rm.edges)} edges, {states} states, ~{states * per_state:.0f} ms "
-              f"at {per_state * 1e3:.0f} us/state (lazy: {rm.stats.edge_checks / max(rm.stats.queries, 1):.1f} "
-              f"edges/query)")
-    print(f"  warm plans to a lower-ranked candidate: {fallbacks}; no plan: {failures}")
+        lines.append(f"  eager re-validation per scene: {len(rm.edges)} edges, {states} states, "
+                     f"~{states * per_state:.0f} ms at {per_state * 1e3:.0f} us/state "
+                     f"(lazy: {rm.stats.edge_checks / max(rm.stats.queries, 1):.1f} edges/query)")
+    lines.append(f"  warm plans to a lower-ranked candidate: {fallbacks}; no plan: {failures}")
+    md = f"## planning ({planner_name}, {n_scenes} scenes, seed {seed})\n\n```\n" + "\n".join(lines) + "\n```\n"
 
+    def stats(ms: list[float]) -> dict[str, float | None]:
+        if not ms:
+            return {"p50": None, "p90": None, "n": 0}
+        return {"p50": float(np.percentile(ms, 50)), "p90": float(np.percentile(ms, 90)), "n": len(ms)}
 
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=20)
-    parser.add_argument("--planner", choices=("prm", "rrtconnect"), default="prm")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    main(args.scenes, args.planner, args.seed)
+    return {"trials": len(cases), "success_rate": None, "lift_rate": None, "per_object": {},
+            "latency_ms": stats(warm), "cold_ms": stats(cold), "warm_ms": stats(warm), "fallbacks": fallbacks,
+            "failures": failures, "markdown": md}

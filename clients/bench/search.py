@@ -1,4 +1,4 @@
-"""Benchmark of the grasp search core: a box on the table, 20 grasp points, naive / roll / full.
+"""``bench search``: the grasp search core on a box on the table, 20 grasp points, naive / roll / full.
 
 Prints the time per search (median and minimum over repeats: the machine is shared), the funnel, IK solves
 per second (inside search and on random targets, closed-form and damped least squares) and collision checks
@@ -6,28 +6,34 @@ per second (one coal call at a time, and batched with the voxel pre-classificati
 the robot's closed-form IK (the default) and with DLS (``closed_form_ik=False``). Numbers only: nothing here
 asserts a time.
 
-    .venv/bin/python bench/search.py [--robot stair2|toy] [--repeats 3] [--seed 0]
+    stairgrasp bench search [--robot stair2|toy] [--repeats 3] [--seed 0]
+
+``--robot toy`` is the test suite's toy arm (``tests/data``, a source checkout only).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from stairgrasp.services.robot_model.hand import HandModel
-from stairgrasp.services.robot_model import IKConfig, RobotModel, obstacle_from_points, solve_ik
-from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
-from stairgrasp.services.search import SearchConfig, expand
+from .common import BenchOptions, SuiteOption
 
-log = logging.getLogger("bench.search")
-ROOT = Path(__file__).resolve().parents[1]
+if TYPE_CHECKING:
+    from stairgrasp.services.robot_model import RobotModel
+
+__all__ = ["OPTIONS", "run"]
+
+log = logging.getLogger(__name__)
+ROOT = Path(__file__).resolve().parents[2]  # the source checkout (the toy robot lives in tests/data)
+OPTIONS = (SuiteOption("--repeats", int, 3, "searches per mode"),)
+ROBOTS = ("stair2", "toy")
 
 
 @dataclass(frozen=True)
@@ -37,8 +43,13 @@ class Scene:
 
 
 def load_robot(name: str) -> RobotModel:
+    from stairgrasp.services.robot_model import RobotModel
+    from stairgrasp.services.robot_model.hand import HandModel
+
     if name == "toy":
         data = ROOT / "tests" / "data"
+        if not (data / "toy_arm.xml").is_file():
+            raise ValueError(f"--robot toy needs the source checkout's tests/data ({data} is missing)")
         hand = HandModel.from_dict(json.loads((data / "toy_hand.json").read_text()))
         return RobotModel.from_mjcf(data / "toy_arm.xml", hand, [f"j{i}" for i in range(1, 8)],
                                     (0.0, -1.0, 0.0, 2.0, 0.0, 0.0, 0.0))
@@ -72,6 +83,8 @@ def box_scene(rng: np.random.Generator, table_z: float, centre_xy: tuple[float, 
 def ik_rate(model: RobotModel, rng: np.random.Generator, n: int = 200) -> dict[str, tuple[float, float]]:
     """(solves per second, success fraction) on FK-generated targets (reachable by construction): DLS one target
     at a time, and the closed-form solver (when the robot has one) on all targets in one call."""
+    from stairgrasp.services.robot_model import IKConfig, solve_ik
+
     q = rng.uniform(model.arm_lower, model.arm_upper, (n, model.n_arm))
     targets = np.array([model.fk_arm(x) for x in q])
     cfg = IKConfig(max_solutions=1, n_random_seeds=2)
@@ -89,6 +102,8 @@ def ik_rate(model: RobotModel, rng: np.random.Generator, n: int = 200) -> dict[s
 def collision_rates(model: RobotModel, obstacle, rng: np.random.Generator, n: int = 2000) -> dict[str, float]:
     """Checks per second: one hand geom vs the octree (coal, and batched through the voxel grid), the whole
     arm (obstacle + self; one at a time and batched), the whole hand (one at a time)."""
+    from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
+
     qs = [model.q_full(rng.uniform(model.arm_lower, model.arm_upper)) for _ in range(n)]
     T_palm_geom = model.hand_placements(model.hand.joint_values(model.hand.spread_names[0], 0.5))
     Ts = [model.fk(q, "palm") for q in qs]
@@ -117,17 +132,26 @@ def collision_rates(model: RobotModel, obstacle, rng: np.random.Generator, n: in
     return out
 
 
-def main(robot: str, repeats: int, seed: int) -> None:
+def run(options: BenchOptions) -> dict[str, Any]:
+    from stairgrasp.services.robot_model import obstacle_from_points
+    from stairgrasp.services.search import SearchConfig, expand
+
+    robot, repeats, seed = options.robot, options.param("repeats"), options.seed
+    if robot not in ROBOTS:
+        raise ValueError(f"bench search: --robot {robot!r}; allowed: {', '.join(ROBOTS)}")
+    if repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {repeats}")
     rng = np.random.default_rng(seed)
     model = load_robot(robot)
     table_z = 0.75 if robot == "stair2" else 0.70
     scene = box_scene(rng, table_z, (0.55, 0.0), (0.06, 0.08, 0.12))
     t = time.perf_counter()
     obstacle = obstacle_from_points(scene.cloud, 0.01)
-    print(f"robot {robot}: {len(scene.cloud)} cloud points, octree in {(time.perf_counter() - t) * 1e3:.1f} ms, "
-          f"closed-form IK: {model.closed_form_ik is not None}")
+    lines = [f"robot {robot}: {len(scene.cloud)} cloud points, octree in {(time.perf_counter() - t) * 1e3:.1f} ms, "
+             f"closed-form IK: {model.closed_form_ik is not None}"]
     runs = [("naive", SearchConfig(mode="naive")), ("roll", SearchConfig(mode="roll")),
             ("full", SearchConfig(mode="full")), ("full/dls", SearchConfig(mode="full", closed_form_ik=False))]
+    modes: dict[str, Any] = {}
     for label, cfg in runs:
         times, result = [], None
         for _ in range(repeats):
@@ -136,22 +160,23 @@ def main(robot: str, repeats: int, seed: int) -> None:
             times.append((time.perf_counter() - t) * 1e3)
         f = result.funnel
         n_ik = f.directions - (f.outside_approach_cone if cfg.mode == "full" else 0)
-        print(f"{label:8s}: {statistics.median(times):7.1f} ms median, {min(times):7.1f} min (of {repeats})"
-              f"  candidates {len(result.candidates):5d}"
-              f"  ik {f.ms_ik:.0f} ms ({n_ik / max(f.ms_ik, 1e-9) * 1e3:.0f} solves/s)"
-              f"  arm {f.ms_arm_collision:.0f} ms  hand {f.ms_hand_collision:.0f} ms")
-        print("          funnel", {k: v for k, v in f.as_dict().items() if not k.startswith("ms_")})
-    for name, (rate, ok) in ik_rate(model, rng).items():
-        print(f"IK ({name}) on random reachable targets: {rate:.0f} solves/s, {ok:.0%} solved")
-    for k, v in collision_rates(model, obstacle, rng).items():
-        print(f"{k}: {v:.0f}")
-
-
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robot", choices=("stair2", "toy"), default="stair2")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    logging.basicConfig(level=logging.WARNING)
-    main(args.robot, args.repeats, args.seed)
+        funnel = {k: v for k, v in f.as_dict().items() if not k.startswith("ms_")}
+        modes[label] = {"median_ms": statistics.median(times), "min_ms": min(times),
+                        "candidates": len(result.candidates), "funnel": funnel}
+        lines.append(f"{label:8s}: {statistics.median(times):7.1f} ms median, {min(times):7.1f} min (of {repeats})"
+                     f"  candidates {len(result.candidates):5d}"
+                     f"  ik {f.ms_ik:.0f} ms ({n_ik / max(f.ms_ik, 1e-9) * 1e3:.0f} solves/s)"
+                     f"  arm {f.ms_arm_collision:.0f} ms  hand {f.ms_hand_collision:.0f} ms")
+        lines.append(f"          funnel {funnel}")
+    ik = ik_rate(model, rng)
+    for name, (rate, ok) in ik.items():
+        lines.append(f"IK ({name}) on random reachable targets: {rate:.0f} solves/s, {ok:.0%} solved")
+    collisions = collision_rates(model, obstacle, rng)
+    for k, v in collisions.items():
+        lines.append(f"{k}: {v:.0f}")
+    md = f"## search ({robot}, {repeats} repeats, seed {seed})\n\n```\n" + "\n".join(lines) + "\n```\n"
+    full = modes["full"]
+    return {"trials": repeats, "success_rate": None, "lift_rate": None, "per_object": {},
+            "latency_ms": {"p50": full["median_ms"], "p90": None}, "modes": modes,
+            "ik": {k: {"solves_per_s": r, "solved": ok} for k, (r, ok) in ik.items()}, "collisions": collisions,
+            "markdown": md}

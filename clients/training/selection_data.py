@@ -4,12 +4,13 @@ One scene per training object, on the simulated STAIR 2 (``adapters.stair2``):
 
 1. the object: its class cycles plate, bowl, rectangular block, cylindrical cup (scene index mod 4; seed 001
    section 4 trained on these four classes, seed 000 section 5.4 on the first three), its size, proportions,
-   density and friction drawn from ``SIZE_RANGES`` (every scene is a new instance), placed at a random pose in
-   the ``table_box`` scene's region;
-2. ``SimWorld`` capture -> ``perceive`` -> ``expand`` (mode ``full``, as the search service calls it) ->
-   candidates;
+   density and friction drawn from ``catalogue.SIZE_RANGES`` (every scene is a new instance; the catalogue's
+   ``TRAINING_CLASSES``), placed at a random pose in the ``table_box`` scene's region;
+2. ``SimWorld`` capture -> ``perceive`` -> occupancy -> ``expand`` (mode ``full``, as the services run them:
+   ``clients/simloop.py``) -> candidates;
 3. candidates are tried in a seeded order stratified over the grasp points (a round robin over the points,
-   each point's candidates shuffled), each as a fast trial from the same reset (same scene, same seed);
+   each point's candidates shuffled), each as a fast trial from the same reset (same scene, same seed;
+   ``simloop.try_candidates``);
    trials stop once the object has ``good_per_object`` good and ``bad_per_object`` bad labels (10 + 10, seed
    000 section 5.4), after ``max_trials`` (60) simulated trials, or after ``give_up_after`` (30) with no good
    one;
@@ -30,7 +31,6 @@ same dataset for any number of jobs.
 
 from __future__ import annotations
 
-import functools
 import logging
 import multiprocessing
 from dataclasses import dataclass, field
@@ -38,38 +38,25 @@ from typing import Any
 
 import numpy as np
 
+from stairgrasp.clients.catalogue import TRAINING_CLASSES, class_named, stream_scene
+from stairgrasp.clients.simloop import stratified_order, wire_features
+
 __all__ = [
     "CLASSES",
-    "SIZE_RANGES",
     "Dataset",
     "DatasetConfig",
     "DatasetError",
     "SceneSamples",
     "generate_selection_dataset",
-    "object_spec",
     "scene_samples",
-    "stair2_robot",
-    "stratified_order",
     "training_scene",
-    "wire_features",
 ]
 
 log = logging.getLogger(__name__)
 
-CLASSES: tuple[str, ...] = ("plate", "bowl", "block", "cup")
-"""Training classes, cycled by scene index (seed 001 section 4: plates, bowls, cylindrical cups, wooden blocks)."""
-
-SIZE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    # lengths [m], density [kg/m^3], friction (MuJoCo's sliding coefficient, <= 1.0)
-    # plates: thicker than the 12 mm default; at 12 mm no candidate clears the table (search finds none)
-    "plate": {"radius": (0.07, 0.12), "thickness": (0.015, 0.025), "density": (800.0, 1200.0)},
-    "bowl": {"radius": (0.055, 0.09), "height": (0.045, 0.08), "base_fraction": (0.5, 0.65),
-             "wall": (0.005, 0.008), "density": (1000.0, 2400.0)},
-    "block": {"x": (0.04, 0.08), "y": (0.06, 0.14), "z": (0.05, 0.14), "density": (500.0, 800.0)},
-    "cup": {"radius": (0.03, 0.05), "height": (0.07, 0.12), "wall": (0.004, 0.006), "density": (900.0, 2400.0)},
-    "all": {"friction": (0.5, 0.9)},
-}
-"""Instance ranges per class: plastic plates, plastic to ceramic bowls and cups, wooden blocks."""
+CLASSES: tuple[str, ...] = tuple(c.name for c in TRAINING_CLASSES)
+"""Training classes (the catalogue's ``TRAINING_CLASSES``), cycled by scene index (seed 001 section 4: plates,
+bowls, cylindrical cups, wooden blocks)."""
 
 _TRAIN_STREAM = 0  # seed-sequence branch of the training scenes; held-out sets use others
 _TRIAL_LABELLED = ("close", "lift", "shake")
@@ -195,95 +182,23 @@ class Dataset:
         return out
 
 
-def _draw(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return round(float(rng.uniform(*lo_hi)), 4)
-
-
-def object_spec(kind: str, rng: np.random.Generator) -> dict[str, Any]:
-    """A scene-file object of class ``kind`` with size, density and friction drawn from ``SIZE_RANGES``."""
-    if kind not in CLASSES:
-        raise DatasetError(f"unknown object class {kind!r}; allowed: {CLASSES}")
-    r = SIZE_RANGES[kind]
-    if kind == "plate":
-        shape = {"type": "plate", "radius": _draw(rng, r["radius"]), "thickness": _draw(rng, r["thickness"])}
-    elif kind == "bowl":
-        radius = _draw(rng, r["radius"])
-        shape = {"type": "bowl", "radius": radius, "height": _draw(rng, r["height"]),
-                 "base_radius": round(radius * _draw(rng, r["base_fraction"]), 4), "wall": _draw(rng, r["wall"])}
-    elif kind == "block":
-        shape = {"type": "box", "size": [_draw(rng, r["x"]), _draw(rng, r["y"]), _draw(rng, r["z"])]}
-    else:
-        shape = {"type": "cup", "radius": _draw(rng, r["radius"]), "height": _draw(rng, r["height"]),
-                 "wall": _draw(rng, r["wall"])}
-    return {"name": kind, "shape": shape, "density": _draw(rng, r["density"]),
-            "friction": _draw(rng, SIZE_RANGES["all"]["friction"]), "pose": "random"}
-
-
-def _scene_rng(seed: int, stream: int, index: int) -> tuple[np.random.Generator, int]:
-    """The object generator and the world seed of scene ``index`` of a stream."""
-    ss = np.random.SeedSequence([int(seed), int(stream), int(index)])
-    object_seq, world_seq = ss.spawn(2)
-    return np.random.default_rng(object_seq), int(world_seq.generate_state(1)[0])
-
-
 def training_scene(seed: int, index: int, classes: tuple[str, ...] = CLASSES,
                    stream: int = _TRAIN_STREAM) -> tuple[Any, int]:
     """Scene ``index`` of a seed's stream: (``Scene`` with one object of class ``classes[index % len]``, world
-    seed). The table and the placement region are the ``table_box`` scene's."""
-    from stairgrasp.adapters.stair2.scene import load_scene, scene_from_dict
-
-    rng, world_seed = _scene_rng(seed, stream, index)
-    base = load_scene("table_box")
-    pl = base.placement
-    doc = {"name": f"train_{seed}_{stream}_{index}",
-           "table": {"center": list(base.table.center), "size": list(base.table.size),
-                     "height": base.table.height, "thickness": base.table.thickness,
-                     "friction": base.table.friction},
-           "placement": {"region": {"x": list(pl.x_range), "y": list(pl.y_range)}, "mode": pl.mode, "gap": pl.gap},
-           "objects": [object_spec(classes[index % len(classes)], rng)]}
-    return scene_from_dict(doc), world_seed
-
-
-@functools.lru_cache(maxsize=1)
-def stair2_robot() -> Any:
-    """This process's STAIR 2 robot as the services load it (description -> RobotModel, hand)."""
-    from stairgrasp.clients.wiring import builtin_robots
-    from stairgrasp.services.robots import RobotCache
-
-    return RobotCache(builtin=builtin_robots).get("stair2")
-
-
-def stratified_order(point_index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Candidate indices in a round robin over grasp points (points in a shuffled order, each point's
-    candidates shuffled), so that the first trials spread over the object. Shape (n,)."""
-    point_index = np.asarray(point_index)
-    points = rng.permutation(np.unique(point_index))
-    queues = [rng.permutation(np.nonzero(point_index == p)[0]) for p in points]
-    width = max((len(q) for q in queues), default=0)
-    order = [q[k] for k in range(width) for q in queues if k < len(q)]
-    return np.asarray(order, dtype=np.intp)
-
-
-def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray, hand: Any,
-                  contact_normals: bool) -> np.ndarray:
-    """Selection features as the selection service computes them from the wire messages: the cloud (N, 3)
-    and the openings (M,) pass through float32, the palm poses (M, 4, 4) through float64. Shape (M, F)."""
-    from stairgrasp.services.selection import CloudIndex, FeatureConfig, HandGeometry, compute_features
-
-    cloud = np.asarray(cloud_world, np.float32).astype(np.float64)
-    return compute_features(CloudIndex(cloud), np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4),
-                            HandGeometry.from_hand(hand), FeatureConfig(contact_normals=contact_normals),
-                            openings=np.asarray(openings, np.float32).astype(np.float64))
+    seed). The table and the placement region are the ``table_box`` scene's (``catalogue.stream_scene``)."""
+    try:
+        family = tuple(class_named(TRAINING_CLASSES, c) for c in classes)
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
+    return stream_scene(seed, stream, index, family, f"train_{seed}_{stream}_{index}")
 
 
 def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig(),
                   stream: int = _TRAIN_STREAM) -> SceneSamples:
     """Generate, try and label the candidates of one scene (module docstring, steps 1-5)."""
-    from stairgrasp.adapters.stair2.trials import Grasp, TrialConfig, run_trial
     from stairgrasp.adapters.stair2.world import SimWorld
-    from stairgrasp.services.perception import PerceptionError, perceive
-    from stairgrasp.services.robot_model import obstacle_from_points
-    from stairgrasp.services.search import SearchConfig, expand
+    from stairgrasp.clients.simloop import candidates, capture, stair2_robot, try_candidates
+    from stairgrasp.services.perception import PerceptionError
 
     scene, world_seed = training_scene(seed, index, config.classes, stream)
     robot = stair2_robot()
@@ -295,48 +210,42 @@ def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig()
         n_arm = len(world.arm_joints)
         summary["mass"] = round(world.object_mass(obj.name), 4)
         try:
-            result = perceive(world.capture())
+            view = capture(world)
         except PerceptionError as e:  # e.g. no support plane: the scene gives no samples, the summary says why
             log.warning("scene %d: perception failed: %s", index, e)
             summary["error"] = f"perception: {e}"
             cloud, n_points, cands = np.zeros((0, 3), np.float32), 0, ()
         else:
-            cloud = np.asarray(result.cloud.points_world, np.float32)
-            gp = result.grasp_points
-            n_points = len(gp)
-            obstacle = obstacle_from_points(cloud.astype(np.float64))
-            cands = expand(np.asarray(gp.points_world, np.float32).astype(np.float64), obstacle, robot.model,
-                           config=SearchConfig(mode=config.search_mode),
-                           segment_ids=np.asarray(gp.segment_ids)).candidates
+            cloud, n_points = view.cloud, len(view.perception.grasp_points)
+            cands = candidates(view, robot, config.search_mode)
         order = stratified_order(np.array([c.point_index for c in cands], dtype=int),
                                  np.random.default_rng(world_seed))
         chosen: list[int] = []
         labels: list[int] = []
         n_good = n_bad = attempts = trials = unreachable = lifted = 0
-        trial_config = TrialConfig()
-        for k in order:
+
+        def finished() -> bool:
             full = n_good >= config.good_per_object and n_bad >= config.bad_per_object
             hopeless = n_good == 0 and trials >= config.give_up_after
-            if full or hopeless or trials >= config.max_trials or attempts >= config.max_attempts:
-                break
-            c = cands[int(k)]
-            world.reset(seed=world_seed)
+            return full or hopeless or trials >= config.max_trials
+
+        for k, r in try_candidates(world, world_seed, cands, order[:config.max_attempts], fast=config.fast):
             attempts += 1
-            r = run_trial(world, Grasp(np.asarray(c.q_arm), c.spread, float(c.opening)), trial_config,
-                          fast=config.fast)
             if r.failure == "pregrasp":
                 unreachable += 1
-                continue
-            trials += 1
-            lifted += int(r.lifted)
-            if r.held and n_good < config.good_per_object:
-                n_good += 1
-                chosen.append(int(k))
-                labels.append(1)
-            elif not r.held and r.failure in _TRIAL_LABELLED and n_bad < config.bad_per_object:
-                n_bad += 1
-                chosen.append(int(k))
-                labels.append(0)
+            else:
+                trials += 1
+                lifted += int(r.lifted)
+                if r.held and n_good < config.good_per_object:
+                    n_good += 1
+                    chosen.append(k)
+                    labels.append(1)
+                elif not r.held and r.failure in _TRIAL_LABELLED and n_bad < config.bad_per_object:
+                    n_bad += 1
+                    chosen.append(k)
+                    labels.append(0)
+            if finished():
+                break
     T = np.array([cands[k].T_world_palm for k in chosen], dtype=np.float64).reshape(-1, 4, 4)
     openings = np.array([cands[k].opening for k in chosen], dtype=np.float64)
     q_arm = np.array([cands[k].q_arm for k in chosen], dtype=np.float64).reshape(len(chosen), n_arm)

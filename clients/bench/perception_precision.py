@@ -1,0 +1,188 @@
+"""``bench perception-precision``: do the top-20 grasp points lead to held grasps more often than uniform points?
+
+On held-out scenes of the simulated STAIR 2 (scene seeds of their own stream, never used for training; objects
+of classes the grasp-point classifier never saw, the catalogue's ``NOVEL_CLASSES``: its training scenes,
+``clients/training/perception.py``, hold boxes, solid cylinders, plates and bowls), for each scene:
+
+- ``perceive``'s top-20 grasp points, against 20 points drawn uniformly (seeded, without replacement) from the
+  object's segment as the camera sees it (the largest segment's points);
+- each point set is searched (``expand``, mode ``full``, all 20 points in one call as the search service
+  does: ``clients/simloop.py``); each candidate is scored with the selection model (the shipped one, or
+  ``--selection-model``) on the perceived cloud (as the selection service does);
+- a point *leads to a held grasp* when one of its best 3 candidates by score is held in a fast trial (reset to
+  the same scene and seed before each trial). Candidates whose pre-grasp the trial cannot reach are skipped
+  without counting (a planner would fall back past them), at most 10 attempts per point; a point without any
+  candidate counts as not held.
+
+Precision = held points / points, over all scenes. Numbers only; nothing is asserted.
+
+    stairgrasp bench perception-precision [--scenes 12] [--jobs 2] [--seed 0] [--tries 3] [--selection-model F]
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..catalogue import NOVEL_CLASSES, stream_scene
+from .common import BenchOptions, SuiteOption
+
+__all__ = ["BENCH_STREAM", "OPTIONS", "PrecisionConfig", "bench_scene", "run", "run_scene", "wilson"]
+
+log = logging.getLogger(__name__)
+
+BENCH_STREAM = 7  # seed-sequence branch of these scenes (training uses 0, the selection held-out set 1)
+OPTIONS = (SuiteOption("--scenes", int, 12, "held-out scenes"),
+           SuiteOption("--tries", int, 3, "simulated trials per point (best by score)"))
+
+
+@dataclass(frozen=True)
+class PrecisionConfig:
+    """Per point: up to ``tries`` simulated trials of its best candidates, at most ``max_attempts`` candidates
+    sent to a trial (unreachable pre-grasps included); ``n_points`` points per set."""
+
+    tries: int = 3
+    max_attempts: int = 10
+    n_points: int = 20
+
+    def __post_init__(self) -> None:
+        if self.tries < 1 or self.max_attempts < 1 or self.n_points < 1:
+            raise ValueError(f"tries, max_attempts and n_points must be >= 1, got {self}")
+
+
+def bench_scene(seed: int, index: int) -> tuple[Any, int, str]:
+    """(Scene, world seed, class) of held-out scene ``index``: one novel object on the ``table_box`` table."""
+    scene, world_seed = stream_scene(seed, BENCH_STREAM, index, NOVEL_CLASSES, f"heldout_{seed}_{index}")
+    return scene, world_seed, NOVEL_CLASSES[index % len(NOVEL_CLASSES)].name
+
+
+def _held_points(world: Any, world_seed: int, view: Any, points: np.ndarray, model: Any,
+                 config: PrecisionConfig) -> tuple[np.ndarray, int, int, int]:
+    """Per point: held (n,) bool; the points with a candidate, the simulated trials and the skipped
+    unreachable pre-grasps."""
+    from stairgrasp.clients.simloop import candidates, stair2_robot, try_candidates, wire_features
+    from stairgrasp.services.selection import score
+
+    robot = stair2_robot()
+    held = np.zeros(len(points), dtype=bool)
+    if len(points) == 0:
+        return held, 0, 0, 0
+    cands = candidates(view, robot, "full", points=points)
+    if not cands:
+        return held, 0, 0, 0
+    T = np.array([c.T_world_palm for c in cands])
+    p_good = score(model, wire_features(view.cloud, T, np.array([c.opening for c in cands]), robot.hand, False))
+    source = np.array([c.point_index for c in cands])
+    trials = unreachable = 0
+    for i in range(len(points)):
+        mine = np.nonzero(source == i)[0]
+        mine = mine[np.argsort(-p_good[mine], kind="stable")]
+        tried = 0
+        for _, r in try_candidates(world, world_seed, cands, mine[:config.max_attempts]):
+            if r.failure == "pregrasp":
+                unreachable += 1
+                continue
+            tried += 1
+            trials += 1
+            if r.held:
+                held[i] = True
+                break
+            if tried >= config.tries:
+                break
+    return held, len(np.unique(source)), trials, unreachable
+
+
+def run_scene(args: tuple[int, int, str, PrecisionConfig]) -> dict[str, Any]:
+    """Both point sets of one held-out scene."""
+    seed, index, model_path, config = args
+    from stairgrasp.adapters.stair2.world import SimWorld
+    from stairgrasp.clients.simloop import capture
+    from stairgrasp.services.selection import load_model
+
+    model = load_model(model_path)
+    scene, world_seed, kind = bench_scene(seed, index)
+    with SimWorld(scene, seed=world_seed) as world:
+        view = capture(world)
+        result = view.perception
+        top = np.asarray(result.grasp_points.points_world)[: config.n_points]
+        labels = np.asarray(result.point_segment)
+        out: dict[str, Any] = {"scene": index, "class": kind}
+        if not result.segments:
+            uniform = np.zeros((0, 3))
+        else:
+            target = max(result.segments, key=lambda s: s.n_points).id
+            on_object = np.nonzero(labels == target)[0]
+            pick = np.random.default_rng(world_seed).choice(on_object, min(config.n_points, len(on_object)),
+                                                            replace=False)
+            uniform = view.cloud[pick].astype(np.float64)
+        for name, pts in (("perceive", top), ("uniform", uniform)):
+            held, searched, trials, unreachable = _held_points(world, world_seed, view, pts, model, config)
+            out[name] = {"points": len(pts), "held": int(held.sum()), "with_candidates": searched,
+                         "trials": trials, "unreachable": unreachable}
+    return out
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson interval of a proportion k / n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (c - h, c + h)
+
+
+def run(options: BenchOptions) -> dict[str, Any]:
+    from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
+
+    n_scenes, jobs, seed = options.param("scenes"), options.jobs, options.seed
+    if n_scenes < 1:
+        raise ValueError(f"--scenes must be >= 1, got {n_scenes}")
+    config = PrecisionConfig(tries=options.param("tries"))
+    model_path = options.selection_model or str(SHIPPED_MODEL_PATH)
+    t0 = time.perf_counter()
+    tasks = [(seed, i, model_path, config) for i in range(n_scenes)]
+    if jobs <= 1:
+        rows = [run_scene(t) for t in tasks]
+    else:
+        with multiprocessing.get_context("spawn").Pool(min(jobs, n_scenes)) as pool:
+            rows = list(pool.imap(run_scene, tasks, chunksize=1))
+    wall = time.perf_counter() - t0
+    classes = [c.name for c in NOVEL_CLASSES]
+    lines = [f"command: stairgrasp bench perception-precision --scenes {n_scenes} --jobs {jobs} --seed {seed} "
+             f"--tries {config.tries}",
+             f"{n_scenes} held-out scenes ({', '.join(classes)} cycled), {wall:.0f} s wall with {jobs} job(s)"]
+    sets: dict[str, Any] = {}
+    for name in ("perceive", "uniform"):
+        k = sum(r[name]["held"] for r in rows)
+        n = sum(r[name]["points"] for r in rows)
+        trials = sum(r[name]["trials"] for r in rows)
+        skipped = sum(r[name]["unreachable"] for r in rows)
+        searched = sum(r[name]["with_candidates"] for r in rows)
+        lo, hi = wilson(k, n)
+        sets[name] = {"points": n, "held": k, "precision": k / n if n else None, "ci95": [lo, hi],
+                      "with_candidates": searched, "trials": trials, "unreachable": skipped}
+        label = "top-20 grasp points" if name == "perceive" else "uniform on the segment"
+        lines.append(f"  {label:<24} precision {k / max(n, 1):6.1%}  ({k}/{n} points held; 95% CI {lo:.0%}-{hi:.0%}; "
+                     f"{searched} points had candidates; {trials} trials, {skipped} unreachable pre-grasps skipped)")
+    lines.append("per class (perceive held/points vs uniform held/points):")
+    per_class: dict[str, Any] = {}
+    for kind in classes:
+        mine = [r for r in rows if r["class"] == kind]
+        if mine:
+            pk = sum(r["perceive"]["held"] for r in mine), sum(r["perceive"]["points"] for r in mine)
+            uk = sum(r["uniform"]["held"] for r in mine), sum(r["uniform"]["points"] for r in mine)
+            per_class[kind] = {"scenes": len(mine), "perceive": list(pk), "uniform": list(uk),
+                               "success_rate": pk[0] / pk[1] if pk[1] else None}
+            lines.append(f"  {kind:<10} {len(mine)} scenes: {pk[0]:>3}/{pk[1]:<4} vs {uk[0]:>3}/{uk[1]}")
+    md = (f"## perception-precision ({n_scenes} scenes, seed {seed})\n\n```\n" + "\n".join(lines) + "\n```\n")
+    return {"trials": n_scenes, "success_rate": sets["perceive"]["precision"], "lift_rate": None,
+            "per_object": per_class, "per_class": per_class, "sets": sets, "scenes": rows,
+            "latency_ms": {"p50": None, "p90": None}, "markdown": md}

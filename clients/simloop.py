@@ -1,0 +1,138 @@
+"""The offline tools' one simulation loop: candidates for a simulated world, and trials of them there.
+
+The selection training data (``clients/training/selection_data.py``), the ablation benchmark
+(``clients/bench/runner.py``) and the perception-precision benchmark (``clients/bench/perception_precision.py``)
+all run it, without the services' network round trips but exactly as the services compute:
+
+1. ``capture(world)``: the world's time-of-flight frame (the adapter's camera, ``SimWorld.capture``) ->
+   ``perceive`` (the shipped grasp-point model, the default configuration: what the perception service runs)
+   -> the occupancy the search service builds from the scene's cloud as it travels on the wire (float32 points,
+   a coal octree, ``obstacle_from_points``);
+2. ``candidates(view, robot, mode)``: ``expand`` on the grasp points as they travel on the wire (float32) with
+   their segment ids, the search service's configuration with the request's mode, and no target, approach cone
+   or workspace (a request's defaults); other points (e.g. drawn uniformly on a segment) may be given instead;
+   ``world_candidates(world, robot, mode)`` is 1 then 2;
+3. ``try_candidates(world, world_seed, grasps, order)``: each grasp (a candidate or a ``Grasp``) as a trial
+   (``adapters/stair2/trials.py``: fast from the pre-grasp, or full) after ``world.reset`` to the same scene and
+   seed, lazily in ``order``: a caller stops the trials by leaving its loop; ``stratified_order`` spreads the
+   first trials over the grasp points;
+4. ``wire_features``: the selection features of candidates as the selection service computes them from the wire.
+
+A trial's outcome depends only on the world's scene, the seed and the grasp, never on what ran before.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["WorldView", "as_grasp", "candidates", "capture", "stair2_robot", "stratified_order", "try_candidates",
+           "wire_features", "world_candidates"]
+
+
+@functools.lru_cache(maxsize=1)
+def stair2_robot() -> Any:
+    """This process's STAIR 2 robot as the services load it (description -> ``RobotModel``, hand)."""
+    from stairgrasp.clients.wiring import builtin_robots
+    from stairgrasp.services.robots import RobotCache
+
+    return RobotCache(builtin=builtin_robots).get("stair2")
+
+
+@dataclass(frozen=True, eq=False)
+class WorldView:
+    """What the services make of one frame of a simulated world.
+
+    Attributes:
+        perception: perception's result (cloud, plane, segments, scored grasp points).
+        cloud: (N, 3) float32 world points [m]: the scene's cloud as it travels on the wire.
+        obstacle: the search service's collision world, a coal octree of ``cloud``.
+    """
+
+    perception: Any
+    cloud: np.ndarray
+    obstacle: Any
+
+
+def capture(world: Any) -> WorldView:
+    """Capture a frame of ``world`` (a ``SimWorld``) and perceive it as the perception service does; the cloud
+    and its octree as the search service receives and builds them. Raises ``PerceptionError`` (e.g. no support
+    plane) as the service would refuse the frame."""
+    from stairgrasp.services.perception import perceive
+    from stairgrasp.services.robot_model import obstacle_from_points
+
+    result = perceive(world.capture())
+    cloud = np.asarray(result.cloud.points_world, np.float32)
+    return WorldView(result, cloud, obstacle_from_points(cloud.astype(np.float64)))
+
+
+def candidates(view: WorldView, robot: Any, mode: str = "full", points: np.ndarray | None = None,
+               segment_ids: np.ndarray | None = None) -> tuple[Any, ...]:
+    """The search service's candidates for ``view``'s grasp points (or for ``points`` (K, 3) [m] with their
+    optional ``segment_ids`` (K,)), in search ``mode``, for ``robot`` (``stair2_robot()``); in the search's
+    order (point, direction, roll, spread)."""
+    from stairgrasp.services.search import SearchConfig, expand
+
+    if points is None:
+        gp = view.perception.grasp_points
+        points, segment_ids = gp.points_world, np.asarray(gp.segment_ids)
+    return tuple(expand(np.asarray(points, np.float32).astype(np.float64), view.obstacle, robot.model,
+                        config=SearchConfig(mode=mode), segment_ids=segment_ids).candidates)
+
+
+def world_candidates(world: Any, robot: Any, mode: str = "full") -> tuple[WorldView, tuple[Any, ...]]:
+    """``capture`` then ``candidates``: what perception and search make of the world's next frame."""
+    view = capture(world)
+    return view, candidates(view, robot, mode)
+
+
+def as_grasp(c: Any) -> Any:
+    """A search candidate (``q_arm``, ``spread``, ``opening``) as the trial's ``Grasp``; a ``Grasp`` as is."""
+    from stairgrasp.adapters.stair2.trials import Grasp
+
+    if isinstance(c, Grasp):
+        return c
+    return Grasp(np.asarray(c.q_arm), c.spread, float(c.opening))
+
+
+def try_candidates(world: Any, world_seed: int, grasps: Sequence[Any], order: Iterable[int] | None = None, *,
+                   fast: bool = True, config: Any = None, scene: Any = None) -> Iterator[tuple[int, Any]]:
+    """Try ``grasps[k]`` for each ``k`` of ``order`` (default: all, in turn), each from ``world.reset(scene,
+    seed=world_seed)`` (``scene`` None: the world's own), as a fast trial (the arm placed at the pre-grasp) or a
+    full one; yields ``(k, TrialResult)``. Lazy: the next trial runs only when its result is asked for.
+    ``config``: the trial's ``TrialConfig`` (None: the default)."""
+    from stairgrasp.adapters.stair2.trials import TrialConfig, run_trial
+
+    trial_config = TrialConfig() if config is None else config
+    for k in range(len(grasps)) if order is None else order:
+        grasp = as_grasp(grasps[int(k)])
+        world.reset(scene, seed=world_seed)
+        yield int(k), run_trial(world, grasp, trial_config, fast=fast)
+
+
+def stratified_order(point_index: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Candidate indices in a round robin over grasp points (points in a shuffled order, each point's
+    candidates shuffled), so that the first trials spread over the object. Shape (n,)."""
+    point_index = np.asarray(point_index)
+    points = rng.permutation(np.unique(point_index))
+    queues = [rng.permutation(np.nonzero(point_index == p)[0]) for p in points]
+    width = max((len(q) for q in queues), default=0)
+    order = [q[k] for k in range(width) for q in queues if k < len(q)]
+    return np.asarray(order, dtype=np.intp)
+
+
+def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray, hand: Any,
+                  contact_normals: bool) -> np.ndarray:
+    """Selection features as the selection service computes them from the wire messages: the cloud (N, 3)
+    and the openings (M,) pass through float32, the palm poses (M, 4, 4) through float64. Shape (M, F)."""
+    from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+    from stairgrasp.services.selection import CloudIndex, FeatureConfig, compute_features
+
+    cloud = np.asarray(cloud_world, np.float32).astype(np.float64)
+    return compute_features(CloudIndex(cloud), np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4),
+                            HandGeometry.from_hand(hand), FeatureConfig(contact_normals=contact_normals),
+                            openings=np.asarray(openings, np.float32).astype(np.float64))
