@@ -66,8 +66,9 @@ class CatalogueError(ValueError):
 
 @dataclass(frozen=True)
 class ObjectClass:
-    """A class of benchmark objects: its name, size label (``small``/``medium``/``large`` or ``-``), and a
-    builder drawing one instance (a scene-file object entry without name and pose)."""
+    """A class of objects: its name, size label (``small``/``medium``/``large`` or ``-``), and a builder drawing
+    one instance from a generator (a scene-file object entry: shape, density, friction, maybe rgba; without name
+    and pose, which the scene gives)."""
 
     name: str
     size: str

@@ -207,3 +207,48 @@ def test_perception_back_projection_agrees_with_the_camera_model() -> None:
     ours = frame.points_world()
     assert len(cloud) == len(ours)
     assert np.allclose(cloud.points_world, ours, atol=1e-5)  # both row-major over the valid pixels
+
+
+def test_depth_noise_model_casts_z_depth_and_drops_returns_at_random() -> None:
+    model, data = _world()
+    every_hit = dict(min_range=0.0, max_range=19.0, min_cos_incidence=0.0)
+    by_range = ToFCamera(model, T_CAM, ToFConfig(noise_sigma=0.0, **every_hit)).capture(data)
+    by_depth = ToFCamera(model, T_CAM, ToFConfig(noise_on="depth", noise_sigma=0.0, **every_hit)).capture(data)
+    np.testing.assert_allclose(by_depth.depth, by_range.depth, atol=1e-6)  # the same z-depths, cast two ways
+    ranges, _, _ = ToFCamera(model, T_CAM, ToFConfig(noise_on="depth", **every_hit)).cast(data)
+    ranges_unit, _, _ = ToFCamera(model, T_CAM, ToFConfig(**every_hit)).cast(data)
+    np.testing.assert_allclose(ranges, ranges_unit, atol=1e-9)  # cast() reports ray lengths in both models
+    cfg = ToFConfig(noise_on="depth", noise_sigma=0.004, dropout=0.1, **every_hit)
+    a, geomid, clean = ToFCamera(model, T_CAM, cfg, rng=np.random.default_rng(5)).capture_with_truth(data)
+    b = ToFCamera(model, T_CAM, cfg, rng=np.random.default_rng(5)).capture(data)
+    assert np.array_equal(a.depth, b.depth)  # seeded
+    hit = geomid >= 0
+    np.testing.assert_array_equal(clean, by_depth.depth)  # the truth is the noise-free frame
+    dropped = hit & (a.depth == 0)
+    assert dropped.sum() / hit.sum() == pytest.approx(0.1, abs=0.01)
+    err = (a.depth - clean)[hit & (a.depth > 0)]
+    assert np.std(err) == pytest.approx(0.004, rel=0.05)  # along z, not along the ray
+
+
+def test_noise_model_and_dropout_are_validated() -> None:
+    with pytest.raises(CameraError, match="noise_on"):
+        ToFConfig(noise_on="phase")
+    with pytest.raises(CameraError, match="dropout"):
+        ToFConfig(dropout=1.0)
+
+
+def test_a_static_world_labels_each_pixel_with_the_object_it_sees() -> None:
+    from stairgrasp.adapters.stair2.objects import Part
+    from stairgrasp.adapters.stair2.world import StaticWorld, WorldError
+
+    box = Part("box", (0.05, 0.05, 0.05), (0.75, 0.0, 0.80))
+    can = Part("cylinder", (0.03, 0.05), (0.75, 0.25, 0.80))
+    T = camera_pose_looking_at([0.05, 0.0, 1.45], [0.75, 0.0, 0.75])
+    with StaticWorld([[box], [can]]) as world:
+        shot = world.capture(T, ToFConfig(noise_sigma=0.0), np.random.default_rng(0))
+    assert set(np.unique(shot.object_image).tolist()) == {-1, 0, 1}
+    p = back_project(np.where(shot.object_image == 0, shot.frame.depth, 0), shot.frame.K, shot.frame.T_world_camera)
+    assert np.all(np.abs(p[:, :2] - [0.75, 0.0]) < 0.051) and np.all(p[:, 2] > 0.749)  # on the box
+    np.testing.assert_array_equal(shot.depth_clean[shot.frame.depth > 0], shot.frame.depth[shot.frame.depth > 0])
+    with pytest.raises(WorldError, match="primitive"):
+        StaticWorld([[Part("mesh", (), mesh_path="x.obj")]])

@@ -24,9 +24,9 @@ One scene per training object, on the simulated STAIR 2 (``adapters.stair2``):
 
 Objects are balanced to at most 10 good and 10 bad each, or as many as their trials gave: a plate lying flat on
 the table cannot be lifted by the BarrettHand in this simulation, so plates contribute bad examples only
-(docs/training.md lists the yields per class); ``Dataset.balanced`` then balances good and bad globally. Scenes run in worker processes (``multiprocessing`` with
-spawn, each worker builds its own world and robot model) and are merged in scene order, so a seed gives the
-same dataset for any number of jobs.
+(docs/training.md lists the yields per class); ``Dataset.balanced`` then balances good and bad globally.
+Scenes run in worker processes (``multiprocessing`` with spawn, each worker builds its own world and robot
+model) and are merged in scene order, so a seed gives the same dataset for any number of jobs.
 """
 
 from __future__ import annotations
