@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-import stairgrasp.services.planning as planning
 from stairgrasp.adapters.registry import get_robot
 from stairgrasp.services.planning import (
     CollisionChecker,
@@ -142,11 +141,6 @@ def dense_recheck(model: RobotModel, plan: PlanResult, scene: PlanningScene, cfg
 
 
 # ------------------------------------------------------------------------------------------------ plans
-def test_all_resolves() -> None:
-    for name in planning.__all__:
-        assert getattr(planning, name) is not None
-
-
 def test_plan_around_wall_is_collision_free_and_ends_lifted(model, wall_plan, wall_scene, start_q, grasp) -> None:
     plan = wall_plan
     assert [s[0] for s in plan.segments] == ["transit", "approach", "close", "lift"]

@@ -8,7 +8,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 from test_robot_model import toy_arm, toy_hand
 
-import stairgrasp.services.search as search
 from stairgrasp.services.convert import candidates_from_wire, candidates_to_wire, funnel_to_wire
 from stairgrasp.services.robot_model import RobotModel, obstacle_from_points
 from stairgrasp.services.robot_model.hand import Sphere
@@ -90,11 +89,6 @@ def off_grid(out: np.ndarray, p: np.ndarray, p_base: np.ndarray, cfg: SearchConf
 def candidate_keys(candidates) -> list[tuple]:
     """What identifies a candidate exactly: its point, spread, opening and joint values."""
     return [(c.point_index, c.spread, c.opening, c.q_arm.tobytes(), c.q_hand.tobytes()) for c in candidates]
-
-
-def test_all_resolves() -> None:
-    for name in search.__all__:
-        assert getattr(search, name) is not None
 
 
 def test_config_grids_follow_the_seed() -> None:

@@ -1,7 +1,7 @@
 """The grasp-point classifier (seed 000 chapter 3): standardised features, a logistic model, and the top 20
 3-D points spread out by non-maximum suppression.
 
-Training goes through scikit-learn (``Pipeline(StandardScaler, LogisticRegression)``, see ``training.py``); the
+Training goes through scikit-learn (``Pipeline(StandardScaler, LogisticRegression)``, see ``stairgrasp.clients.training.perception``); the
 fitted numbers are stored as JSON (no pickle) with a version and a sha256 over the payload, and scoring is the
 same affine map + sigmoid in numpy.
 """

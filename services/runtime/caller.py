@@ -37,6 +37,7 @@ class _Instances:
         self.service = service
         self.alive: set[str] = set()
         self.lock = threading.Lock()
+        self.created = time.monotonic()
         pattern = p.alive_pattern(service)
         self.sub = session.liveliness().declare_subscriber(pattern, self._on_sample, history=True)
         # the history arrives asynchronously: seed the set once synchronously
@@ -101,6 +102,10 @@ class Caller:
             self._services.clear()
 
     def instances(self, service: str) -> list[str]:
+        """The live instances of ``service``, sorted. A subscriber younger than ``discovery_wait_s`` that knows
+        none yet is waited for (until it finds one or comes of age): through a router, the tokens of other
+        processes can arrive a moment after the subscriber is declared, and "none live" must not be answered
+        from a view that is not complete yet. An older subscriber's answer is final at once."""
         with self._lock:
             inst = self._services.get(service)
         if inst is None:
@@ -109,7 +114,11 @@ class Caller:
                 inst = self._services.setdefault(service, created)
             if inst is not created:
                 created.close()
-        return inst.snapshot()
+        found = inst.snapshot()
+        while not found and time.monotonic() - inst.created < self.discovery_wait_s:
+            time.sleep(0.05)
+            found = inst.snapshot()
+        return found
 
     def call(self, service: str, verb: str, message: p.WireModel, *, timeout: float = 10.0,
              request_id: str | None = None, instance: str | None = None,

@@ -31,7 +31,7 @@ points met first along that direction are fitted with a plane (SVD) and the feat
 0 when fewer than 3 points). When the grasp sphere is not inside the region sphere, its count is taken over the
 whole grasp sphere but the contact normals see only its part inside the region.
 
-Implementation (``bench/selection.py``, 1000 candidates on a 25k-point SwissRanger frame: about 45 ms of CPU on
+Implementation (``stairgrasp bench features``, 1000 candidates on a 25k-point SwissRanger frame: about 45 ms of CPU on
 the shared 2-core machine, 2.5x less than one KD-tree query per candidate):
 
 * Candidates whose region centres share a ``group_cell`` grid cell form a group; the group's region spheres
