@@ -530,6 +530,14 @@ class ScoreRequest(WireModel):
     robot: Name
     ranker: Literal["model", "random"] = "model"
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    labels: Annotated[np.ndarray, ArraySpec(("int32",), (None,), MAX_POINTS)] | None = None  # per cloud point;
+    # -1 = support/none (a Scene's labels): the object features' target segments; None = local stand-in
+
+    @model_validator(mode="after")
+    def _labels_match(self) -> "ScoreRequest":
+        if self.labels is not None and self.labels.shape[0] != self.cloud.points.shape[0]:
+            raise ValueError("labels must have one entry per cloud point")
+        return self
 
 
 class ProposeRequest(WireModel):

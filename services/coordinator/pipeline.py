@@ -168,7 +168,7 @@ class Pipeline:
         if request.strategy in (p.Strategy.COMPARATIVE, p.Strategy.RANDOM):
             ranker = "model" if request.strategy == p.Strategy.COMPARATIVE else "random"
             score = p.ScoreRequest(cloud=scene.cloud, candidates=candidates, robot=robot, ranker=ranker,
-                                   seed=request.seed)
+                                   seed=request.seed, labels=scene.labels)
             scores = timed("score", lambda: self._call("selection", "score", score, left, state, p.Scores,
                                                        "score"))
             p_good = np.asarray(scores.p_good, dtype=np.float64)

@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import functools
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -61,14 +61,18 @@ from threadpoolctl import ThreadpoolController
 from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 
 from .errors import SelectionError
+from .object_features import OBJECT_FEATURE_NAMES, object_features
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
     "FEATURE_NAMES",
+    "FEATURE_SETS",
+    "OBJECT_FEATURE_NAMES",
     "CloudIndex",
     "FeatureConfig",
     "compute_features",
     "feature_names",
+    "feature_set_config",
 ]
 
 _PLANE_NAMES = tuple(f"similarity_u{i}" for i in (1, 2, 3)) + tuple(f"ideal_diff_u{i}" for i in (1, 2, 3))
@@ -106,6 +110,10 @@ class FeatureConfig:
 
     Attributes:
         contact_normals: append the three contact-normal features (seed 000 section 5.3.4).
+        object_features: append the object features (``object_features.py``: the palm against the target
+            segment's centroid, extent and principal axes; they use the cloud's segment labels when given).
+        aperture_open: the fingertip aperture at opening 0 [m] (the BarrettHand's 15 cm, docs/training.md),
+            linear to 0 at opening 1 (a proxy: the hand model gives no aperture).
         contact_points: points per contact-normal plane (seed 000 section 6.2: "around 10").
         degenerate_tol: ``s1 - s3`` at or below this [m] means no dominant direction.
         rotation_tol: how far ``R^T R`` of a palm pose may be from identity.
@@ -118,6 +126,8 @@ class FeatureConfig:
     """
 
     contact_normals: bool = False
+    object_features: bool = False
+    aperture_open: float = 0.15
     contact_points: int = 10
     degenerate_tol: float = 1e-9
     rotation_tol: float = 1e-6
@@ -134,13 +144,33 @@ class FeatureConfig:
         if self.chunk < 1 or self.block_pairs < 1 or self.workers < 1:
             raise SelectionError(f"chunk, block_pairs and workers must be >= 1, got {self.chunk}, "
                                  f"{self.block_pairs}, {self.workers}")
+        if not (np.isfinite(self.aperture_open) and self.aperture_open > 0.0):
+            raise SelectionError(f"aperture_open must be a positive length in m, got {self.aperture_open}")
         if not (np.isfinite(self.group_cell) and self.group_cell > 0.0):
             raise SelectionError(f"group_cell must be a positive length in m, got {self.group_cell}")
 
 
 def feature_names(config: FeatureConfig = FeatureConfig()) -> tuple[str, ...]:
     """The feature names ``compute_features`` produces under ``config``, in column order."""
-    return FEATURE_NAMES + (CONTACT_NORMAL_NAMES if config.contact_normals else ())
+    return (FEATURE_NAMES + (CONTACT_NORMAL_NAMES if config.contact_normals else ())
+            + (OBJECT_FEATURE_NAMES if config.object_features else ()))
+
+
+FEATURE_SETS: dict[str, dict[str, bool]] = {
+    "seed": {"contact_normals": False, "object_features": False},
+    "seed+cn": {"contact_normals": True, "object_features": False},
+    "full": {"contact_normals": True, "object_features": True},
+}
+"""Named feature sets a model file declares: ``seed`` = seed 001's 19; ``seed+cn`` = 22 with the contact normals
+(seed 000 section 5.3.4); ``full`` = 22 + the 14 object features (36)."""
+
+
+def feature_set_config(name: str, base: FeatureConfig = FeatureConfig()) -> FeatureConfig:
+    """``base`` (its tuning settings) computing the feature set ``name``. Raises ``SelectionError`` on an unknown
+    name."""
+    if name not in FEATURE_SETS:
+        raise SelectionError(f"unknown feature set {name!r}; this code computes {sorted(FEATURE_SETS)}")
+    return replace(base, **FEATURE_SETS[name])
 
 
 def _ranges(starts: np.ndarray, lens: np.ndarray) -> np.ndarray:
@@ -336,6 +366,7 @@ def compute_features(
     hand_geom: HandGeometry,
     config: FeatureConfig = FeatureConfig(),
     openings: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
 ) -> np.ndarray:
     """Features of M candidate palm poses over one world-frame cloud.
 
@@ -346,9 +377,12 @@ def compute_features(
         config: feature settings.
         openings: (M,) finger openings in [0, 1] that set each edge region's fingertip extension;
             None = fully open (the maximum extension, seed 000 section 5.3.1).
+        labels: (N,) segment label per cloud point (-1 = support / none), used by the object features only;
+            None = the local stand-in (``object_features.py``).
 
     Returns:
-        (M, F) float64 features, F = 19 (22 with contact normals), columns as ``feature_names(config)``.
+        (M, F) float64 features, F = 19 (22 with contact normals, + 14 object features), columns as
+        ``feature_names(config)``.
     """
     index = cloud if isinstance(cloud, CloudIndex) else CloudIndex(cloud)
     T = _check_poses(T_world_palm, config.rotation_tol)
@@ -392,7 +426,15 @@ def compute_features(
         else:  # the blocks write disjoint rows; numpy and BLAS release the GIL
             with ThreadPoolExecutor(workers) as pool:
                 list(pool.map(run, [blocks[i::workers] for i in range(workers)]))
-        return _features(moments, counts, contact, R, config.degenerate_tol)
+        features = _features(moments, counts, contact, R, config.degenerate_tol)
+    if not config.object_features:
+        return features
+    if labels is not None and np.asarray(labels).shape != (len(index),):
+        raise SelectionError(f"labels must have one entry per cloud point ({len(index)}), "
+                             f"got shape {np.asarray(labels).shape}")
+    obj = object_features(index.points, labels, T, openings if openings is not None else np.zeros(m),
+                          grasp.extension, region.radius, config.aperture_open, config.degenerate_tol)
+    return np.concatenate([features, obj], axis=1)
 
 
 def _features(moments: np.ndarray, counts: np.ndarray, contact: np.ndarray | None, R: np.ndarray,

@@ -8,6 +8,15 @@ sha256 of its canonical content; never pickle.
 
 Rates: the false-positive rate is FP / (labelled bad) and the false-negative rate FN / (labelled good), each
 averaged over the test folds.
+
+Calibration (``TrainConfig.calibrate``): the inverse L2 strength ``C`` is chosen from ``Cs`` by the out-of-fold
+log loss of an inner stratified k-fold, then a Platt map ``sigmoid(a z + b)`` is fitted to the out-of-fold
+decision values ``z`` and folded into the weights (``coef * a``, ``intercept * a + b``), so ``score`` stays one
+sigmoid. The file records the chosen ``C`` and ``(a, b)``. ``cross_validate`` with ``calibrate`` runs that whole
+procedure inside every outer training fold (nested), so its Brier score is out of sample.
+
+File format 2 adds ``feature_set`` (a name of ``features.FEATURE_SETS``), ``calibration`` and free ``metadata``;
+format 1 files (no feature set) are read as ``seed``.
 """
 
 from __future__ import annotations
@@ -20,12 +29,14 @@ from pathlib import Path
 
 import numpy as np
 from sklearn.linear_model import LogisticRegression
+from sklearn.metrics import log_loss
 from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
+from .calibration import brier_score
 from .errors import SelectionError
-from .features import FEATURE_NAMES
+from .features import FEATURE_NAMES, FEATURE_SETS, FeatureConfig, feature_set_config
 
 __all__ = [
     "MODEL_FORMAT",
@@ -34,6 +45,7 @@ __all__ = [
     "SelectionModel",
     "TrainConfig",
     "cross_validate",
+    "feature_names_of",
     "load_model",
     "save_model",
     "score",
@@ -43,19 +55,28 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MODEL_FORMAT = "stairgrasp.selection.logistic"
-MODEL_VERSION = 1
+MODEL_VERSION = 2
+_READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Logistic-regression settings: inverse L2 strength ``C`` and the solver's iteration cap."""
+    """Logistic-regression settings: inverse L2 strength ``C`` and the solver's iteration cap; with
+    ``calibrate``, ``C`` is chosen from ``Cs`` by ``inner_folds``-fold out-of-fold log loss and a Platt map is
+    fitted on the out-of-fold decision values (module docstring)."""
 
     C: float = 1.0
     max_iter: int = 1000
+    calibrate: bool = False
+    Cs: tuple[float, ...] = (0.01, 0.1, 1.0, 10.0)
+    inner_folds: int = 5
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.C) and self.C > 0):
             raise SelectionError(f"C must be a positive finite number, got {self.C}")
+        if not self.Cs or not all(np.isfinite(c) and c > 0 for c in self.Cs) or self.inner_folds < 2:
+            raise SelectionError(f"Cs must be positive finite numbers and inner_folds >= 2, got {self.Cs}, "
+                                 f"{self.inner_folds}")
         if self.max_iter < 1:
             raise SelectionError(f"max_iter must be >= 1, got {self.max_iter}")
 
@@ -67,7 +88,11 @@ class SelectionModel:
     Attributes:
         feature_names: (F,) the feature columns the model expects, in order.
         mean, scale: (F,) standardisation ``(x - mean) / scale``.
-        coef: (F,) logistic weights on the standardised features; ``intercept`` the bias.
+        coef: (F,) logistic weights on the standardised features; ``intercept`` the bias (a Platt map, if
+            any, already folded in).
+        feature_set: the name of the feature set (``features.FEATURE_SETS``) whose names are ``feature_names``.
+        calibration: how P(good) was calibrated (``{"method": "platt", "C": .., "a": .., "b": ..}``) or None.
+        metadata: free JSON data (training summary, CV numbers), part of the checksum.
     """
 
     feature_names: tuple[str, ...]
@@ -75,6 +100,9 @@ class SelectionModel:
     scale: np.ndarray
     coef: np.ndarray
     intercept: float
+    feature_set: str = "seed"
+    calibration: dict | None = None
+    metadata: dict | None = None
 
     def __post_init__(self) -> None:
         f = len(self.feature_names)
@@ -89,18 +117,32 @@ class SelectionModel:
         if not np.isfinite(self.intercept):
             raise SelectionError("model intercept must be finite")
         object.__setattr__(self, "intercept", float(self.intercept))
+        expected = feature_names_of(self.feature_set)
+        if tuple(self.feature_names) != expected:
+            raise SelectionError(f"feature set {self.feature_set!r} has features {expected}, "
+                                 f"the model names {tuple(self.feature_names)}")
 
     def to_dict(self) -> dict:
         """Plain data without the checksum."""
         return {
             "format": MODEL_FORMAT,
             "version": MODEL_VERSION,
+            "feature_set": self.feature_set,
             "feature_names": list(self.feature_names),
             "scaler_mean": self.mean.tolist(),
             "scaler_scale": self.scale.tolist(),
             "coef": self.coef.tolist(),
             "intercept": self.intercept,
+            "calibration": self.calibration,
+            "metadata": self.metadata,
         }
+
+
+def feature_names_of(feature_set: str) -> tuple[str, ...]:
+    """The column names of a named feature set. Raises ``SelectionError`` on an unknown one."""
+    from .features import feature_names
+
+    return feature_names(feature_set_config(feature_set, FeatureConfig()))
 
 
 @dataclass(frozen=True)
@@ -116,6 +158,9 @@ class CrossValidation:
     false_positive_rate: float
     false_negative_rate: float
     fold_test_accuracy: np.ndarray
+    brier: float = float("nan")
+    balanced_accuracy: float = float("nan")
+    oof_p_good: np.ndarray | None = None
 
 
 def _check_xy(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,11 +178,40 @@ def _check_xy(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X, y
 
 
-def _pipeline(seed: int, config: TrainConfig) -> Pipeline:
+def _pipeline(seed: int, config: TrainConfig, C: float | None = None) -> Pipeline:
     return Pipeline([
         ("scale", StandardScaler()),
-        ("logistic", LogisticRegression(C=config.C, max_iter=config.max_iter, random_state=seed)),
+        ("logistic", LogisticRegression(C=config.C if C is None else C, max_iter=config.max_iter,
+                                        random_state=seed)),
     ])
+
+
+def _oof_decision(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, C: float) -> np.ndarray:
+    """Out-of-fold decision values (n,) of an inner stratified k-fold."""
+    folds = int(min(config.inner_folds, np.bincount(y).min()))
+    z = np.zeros(len(y))
+    for tr, te in StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed).split(X, y):
+        z[te] = _pipeline(seed, config, C).fit(X[tr], y[tr]).decision_function(X[te])
+    return z
+
+
+def _fit(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig
+         ) -> tuple[Pipeline, float, float, dict | None]:
+    """The fitted pipeline and its Platt map (a, b) (1, 0 without calibration), and the calibration record."""
+    if not config.calibrate or np.bincount(y).min() < 2:
+        return _pipeline(seed, config).fit(X, y), 1.0, 0.0, None
+    losses = []
+    for C in config.Cs:
+        z = _oof_decision(X, y, seed, config, C)
+        losses.append(log_loss(y, 0.5 * (1.0 + np.tanh(0.5 * z)), labels=[0, 1]))
+    C = float(config.Cs[int(np.argmin(losses))])
+    z = _oof_decision(X, y, seed, config, C)
+    platt = LogisticRegression(C=1e6, max_iter=config.max_iter).fit(z[:, None], y)
+    a, b = float(platt.coef_[0, 0]), float(platt.intercept_[0])
+    record = {"method": "platt on out-of-fold decision values", "C": C, "a": a, "b": b,
+              "inner_folds": int(config.inner_folds), "Cs": [float(c) for c in config.Cs],
+              "oof_log_loss": [float(v) for v in losses]}
+    return _pipeline(seed, config, C).fit(X, y), a, b, record
 
 
 def train(
@@ -146,19 +220,30 @@ def train(
     seed: int = 0,
     feature_names: tuple[str, ...] = FEATURE_NAMES,
     config: TrainConfig = TrainConfig(),
+    feature_set: str | None = None,
+    metadata: dict | None = None,
 ) -> SelectionModel:
-    """Fit the model on features X (n, F) and labels y (n,) in {0, 1}; names the F columns."""
+    """Fit the model on features X (n, F) and labels y (n,) in {0, 1}; names the F columns. ``feature_set``
+    None = the set whose names are ``feature_names``."""
     X, y = _check_xy(X, y)
     if X.shape[1] != len(feature_names):
         raise SelectionError(f"X has {X.shape[1]} columns but {len(feature_names)} feature names were given")
-    pipe = _pipeline(seed, config).fit(X, y)
+    if feature_set is None:
+        matching = [k for k in FEATURE_SETS if feature_names_of(k) == tuple(feature_names)]
+        if not matching:
+            raise SelectionError(f"no feature set computes {tuple(feature_names)}")
+        feature_set = matching[0]
+    pipe, a, b, record = _fit(X, y, seed, config)
     scaler, logistic = pipe.named_steps["scale"], pipe.named_steps["logistic"]
     model = SelectionModel(
         feature_names=tuple(feature_names),
         mean=scaler.mean_,
         scale=scaler.scale_,
-        coef=logistic.coef_[0],
-        intercept=float(logistic.intercept_[0]),
+        coef=a * logistic.coef_[0],
+        intercept=a * float(logistic.intercept_[0]) + b,
+        feature_set=feature_set,
+        calibration=record,
+        metadata=metadata,
     )
     log.info("trained selection model on %d samples (%d good)", len(y), int(y.sum()))
     return model
@@ -167,20 +252,30 @@ def train(
 def cross_validate(
     X: np.ndarray, y: np.ndarray, folds: int = 10, seed: int = 0, config: TrainConfig = TrainConfig()
 ) -> CrossValidation:
-    """Stratified k-fold cross-validation (seed 000 section 6.2: 10 folds)."""
+    """Stratified k-fold cross-validation (seed 000 section 6.2: 10 folds); with ``config.calibrate`` each
+    training fold chooses C and fits its Platt map on its own data (nested). ``oof_p_good`` (n,) holds every
+    sample's P(good) from the fold that did not train on it."""
     X, y = _check_xy(X, y)
     if folds < 2 or np.bincount(y).min() < folds:
         raise SelectionError(f"{folds}-fold cross-validation needs >= {folds} examples of each label")
-    test_acc, train_acc, fp, fn = [], [], [], []
+    test_acc, train_acc, fp, fn, brier = [], [], [], [], []
+    oof = np.zeros(len(y))
     splitter = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
     for train_idx, test_idx in splitter.split(X, y):
-        pipe = _pipeline(seed, config).fit(X[train_idx], y[train_idx])
-        pred = pipe.predict(X[test_idx])
+        pipe, a, b, _ = _fit(X[train_idx], y[train_idx], seed, config)
+
+        def p_good(rows: np.ndarray) -> np.ndarray:
+            return 0.5 * (1.0 + np.tanh(0.5 * (a * pipe.decision_function(X[rows]) + b)))
+
+        p_test = p_good(test_idx)
+        oof[test_idx] = p_test
+        pred = (p_test >= 0.5).astype(int)
         truth = y[test_idx]
         test_acc.append(np.mean(pred == truth))
-        train_acc.append(np.mean(pipe.predict(X[train_idx]) == y[train_idx]))
+        train_acc.append(np.mean((p_good(train_idx) >= 0.5) == y[train_idx]))
         fp.append(np.mean(pred[truth == 0] == 1))
         fn.append(np.mean(pred[truth == 1] == 0))
+        brier.append(brier_score(p_test, truth))
     return CrossValidation(
         folds=folds,
         test_accuracy=float(np.mean(test_acc)),
@@ -188,6 +283,9 @@ def cross_validate(
         false_positive_rate=float(np.mean(fp)),
         false_negative_rate=float(np.mean(fn)),
         fold_test_accuracy=np.array(test_acc),
+        brier=float(np.mean(brier)),
+        balanced_accuracy=float(1.0 - 0.5 * (np.mean(fp) + np.mean(fn))),
+        oof_p_good=oof,
     )
 
 
@@ -220,10 +318,10 @@ def load_model(path: str | Path) -> SelectionModel:
         raise SelectionError(f"cannot read selection model {path}: {e}") from e
     if not isinstance(data, dict):
         raise SelectionError(f"selection model {path} must hold a JSON object")
-    if data.get("format") != MODEL_FORMAT or data.get("version") != MODEL_VERSION:
+    if data.get("format") != MODEL_FORMAT or data.get("version") not in _READABLE_VERSIONS:
         raise SelectionError(
             f"selection model {path} is format {data.get('format')!r} version {data.get('version')!r}; "
-            f"this code reads {MODEL_FORMAT!r} version {MODEL_VERSION}")
+            f"this code reads {MODEL_FORMAT!r} versions {_READABLE_VERSIONS}")
     stored = data.pop("sha256", None)
     if stored != hashlib.sha256(_canonical(data)).hexdigest():
         raise SelectionError(f"selection model {path} fails its sha256 check (edited or corrupt)")
@@ -234,6 +332,9 @@ def load_model(path: str | Path) -> SelectionModel:
             scale=np.asarray(data["scaler_scale"], dtype=float),
             coef=np.asarray(data["coef"], dtype=float),
             intercept=float(data["intercept"]),
+            feature_set=str(data.get("feature_set", "seed")),
+            calibration=data.get("calibration"),
+            metadata=data.get("metadata"),
         )
     except (KeyError, TypeError, ValueError) as e:
         raise SelectionError(f"selection model {path} is malformed: {e}") from e

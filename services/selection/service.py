@@ -17,7 +17,7 @@ from ..robot_model.hand_geometry import HandGeometry
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from .errors import SelectionError
-from .features import CloudIndex, FeatureConfig, compute_features, feature_names
+from .features import CloudIndex, FeatureConfig, compute_features, feature_names, feature_set_config
 from .model import load_model, score
 from .ranking import random_ranking, ranking_by_score
 
@@ -30,7 +30,9 @@ SHIPPED_MODEL_PATH = Path(__file__).parent / "model" / "selection.json"
 @dataclass(frozen=True)
 class SelectionServiceConfig:
     """The selection service's component config: the model file (None = the shipped one, rebuilt by
-    ``stairgrasp train selection``) and the feature settings it was trained with."""
+    ``stairgrasp train selection``) and the feature tuning settings (workers, blocks). Which features are
+    computed is the model file's ``feature_set`` (``features.FEATURE_SETS``), not this config: the service
+    refuses a model whose feature set or names it does not compute."""
 
     model: Path | None = None
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -45,10 +47,11 @@ class SelectionHandler:
         self.robots = robots
         self.model = load_model(model_path)
         self.model_hash = hashlib.sha256(Path(model_path).read_bytes()).hexdigest()
-        self.features = features
-        if tuple(self.model.feature_names) != tuple(feature_names(features)):
+        self.features = feature_set_config(self.model.feature_set, features)
+        if tuple(self.model.feature_names) != tuple(feature_names(self.features)):
             raise SelectionError(f"the model at {model_path} expects features {self.model.feature_names}, "
-                                 f"the service computes {feature_names(features)}")
+                                 f"the service computes {feature_names(self.features)} for its feature set "
+                                 f"{self.model.feature_set!r}")
 
     def score(self, request: p.ScoreRequest, ctx: CallContext) -> p.Scores:
         if request.ranker == "random":
@@ -62,7 +65,8 @@ class SelectionHandler:
         t0 = time.perf_counter()
         geom = HandGeometry.from_hand(robot.hand)
         X = compute_features(CloudIndex(np.asarray(request.cloud.points, np.float64)), np.asarray(c.T_world_palm),
-                             geom, self.features, openings=np.asarray(c.opening, np.float64))
+                             geom, self.features, openings=np.asarray(c.opening, np.float64),
+                             labels=None if request.labels is None else np.asarray(request.labels))
         p_good = np.clip(score(self.model, X), 0.0, 1.0)
         sent = p_good.astype(np.float32)
         order = ranking_by_score(sent)  # the order of the scores as sent: the argsort a receiver would compute

@@ -1,0 +1,127 @@
+"""Object-level features of a grasp candidate: where the palm is on the target segment, how wide the segment is
+across the closing direction against the hand's aperture, and how the approach and closing directions lie
+against the segment's principal axes.
+
+Seed 001's 19 features look only at the local region (10 cm about the hand tip): a side grasp 4 cm off the
+centre of a box and a centred one see nearly the same local cloud. These features look at the whole target
+segment (the perceived object), from what the wire gives selection: the cloud, its per-point segment labels
+(optional), the palm poses and openings.
+
+Target segment of a candidate: the segment of the labelled point (label >= 0) nearest its grasp centre
+(palm + grasp-sphere extension along out), if that point is within the region-sphere radius; without labels,
+the cloud points within the region sphere stand in for the segment (the features then degrade to local ones).
+
+Features (palm frame: x = closing direction h, y = vertical, z = out; ``c`` the segment centroid, ``t`` the palm
+origin, ``e_1..3`` the segment's principal axes by decreasing variance):
+
+    centroid_offset_x       ``|(c - t) . x|`` [m]: off-centre along the closing direction
+    centroid_offset_y       ``|(c - t) . y|`` [m]: off-centre across it (a side grasp above or below the middle)
+    centroid_offset_z       ``(c - t) . z`` [m]: how far ahead of the palm the object's centre is
+    segment_extent_x        the segment's extent along x (2nd to 98th percentile of its points) [m]
+    aperture                the fingertip aperture at the candidate's opening [m] (``FeatureConfig.aperture_open``
+                            times ``1 - opening``: a linear proxy, 0 = fully open)
+    extent_over_aperture    ``segment_extent_x / max(aperture, 1 cm)``: > 1 means the object is wider than the hand
+    segment_extent_y        the extent along y [m]
+    approach_axis_1..3      ``|z . e_i|``
+    closing_axis_1..3       ``|x . e_i|``
+    segment_log_points      ``log(1 + n)`` of the segment's points
+
+Degenerate cases give finite values: no target segment -> offsets the region radius (x, y) and 0 (z), extents,
+ratios, axis terms and count 0; fewer than 3 points or no dominant direction -> axis terms 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["OBJECT_FEATURE_NAMES", "object_features"]
+
+OBJECT_FEATURE_NAMES: tuple[str, ...] = (
+    "centroid_offset_x",
+    "centroid_offset_y",
+    "centroid_offset_z",
+    "segment_extent_x",
+    "aperture",
+    "extent_over_aperture",
+    "segment_extent_y",
+    "approach_axis_1",
+    "approach_axis_2",
+    "approach_axis_3",
+    "closing_axis_1",
+    "closing_axis_2",
+    "closing_axis_3",
+    "segment_log_points",
+)
+
+_MIN_APERTURE = 0.01  # [m] floor of the ratio's denominator (a closed hand)
+_Q = (2.0, 98.0)  # percentiles that bound an extent (drops stray depth returns)
+
+
+def _segment_rows(points: np.ndarray, R: np.ndarray, t: np.ndarray, tol: float) -> np.ndarray:
+    """Features (m, 14) except the aperture columns, of m candidates (R (m, 3, 3), t (m, 3)) on one segment
+    ``points`` (n, 3) [m]."""
+    m, n = len(R), len(points)
+    out = np.zeros((m, len(OBJECT_FEATURE_NAMES)))
+    c = points.mean(axis=0)
+    d = c[None, :] - t  # (m, 3)
+    x, y, z = R[:, :, 0], R[:, :, 1], R[:, :, 2]
+    out[:, 0] = np.abs(np.einsum("mi,mi->m", d, x))
+    out[:, 1] = np.abs(np.einsum("mi,mi->m", d, y))
+    out[:, 2] = np.einsum("mi,mi->m", d, z)
+    lo, hi = np.percentile(points @ np.concatenate([x, y]).T, _Q, axis=0)  # (2m,) each
+    out[:, 3] = (hi - lo)[:m]
+    out[:, 6] = (hi - lo)[m:]
+    if n >= 3:
+        eigval, eigvec = np.linalg.eigh(np.cov(points.T, bias=True))  # ascending
+        if eigval[2] - eigval[0] > tol**2:
+            axes = eigvec[:, ::-1]  # columns e_1, e_2, e_3
+            out[:, 7:10] = np.abs(z @ axes)
+            out[:, 10:13] = np.abs(x @ axes)
+    out[:, 13] = np.log1p(n)
+    return out
+
+
+def object_features(cloud_world: np.ndarray, labels: np.ndarray | None, T_world_palm: np.ndarray,
+                    openings: np.ndarray, grasp_extension: float, region_radius: float, aperture_open: float,
+                    tol: float = 1e-9) -> np.ndarray:
+    """The object features (module docstring) of M candidates, (M, 14) float64, columns ``OBJECT_FEATURE_NAMES``.
+
+    Args:
+        cloud_world: (N, 3) world points [m].
+        labels: (N,) segment per point (-1 or below = support / none), or None (local stand-in, module docstring).
+        T_world_palm: (M, 4, 4) palm poses (orthonormal rotations; checked by the caller).
+        openings: (M,) openings in [0, 1].
+        grasp_extension, region_radius: the hand's grasp-sphere extension and region-sphere radius [m].
+        aperture_open: the fingertip aperture at opening 0 [m].
+    """
+    cloud_world = np.asarray(cloud_world, dtype=float).reshape(-1, 3)
+    T = np.asarray(T_world_palm, dtype=float).reshape(-1, 4, 4)
+    m = len(T)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    out = np.zeros((m, len(OBJECT_FEATURE_NAMES)))
+    out[:, 0:2] = region_radius
+    aperture = aperture_open * (1.0 - np.asarray(openings, dtype=float).reshape(m))
+    if m == 0:
+        return out
+    grasp_centres = t + grasp_extension * R[:, :, 2]
+    if labels is None:
+        tree = cKDTree(cloud_world) if len(cloud_world) else None
+        for k in range(m):
+            idx = tree.query_ball_point(grasp_centres[k], region_radius) if tree is not None else []
+            if idx:
+                out[k:k + 1] = _segment_rows(cloud_world[np.sort(idx)], R[k:k + 1], t[k:k + 1], tol)
+    else:
+        labels = np.asarray(labels).reshape(-1)
+        if labels.shape != (len(cloud_world),):
+            raise ValueError(f"labels must have one entry per cloud point ({len(cloud_world)}), got {labels.shape}")
+        on_object = np.nonzero(labels >= 0)[0]
+        if len(on_object):
+            dist, nearest = cKDTree(cloud_world[on_object]).query(grasp_centres)
+            target = np.where(dist <= region_radius, labels[on_object[nearest]], -1)
+            for s in np.unique(target[target >= 0]):
+                rows = np.nonzero(target == s)[0]
+                out[rows] = _segment_rows(cloud_world[labels == s], R[rows], t[rows], tol)
+    out[:, 4] = aperture
+    out[:, 5] = out[:, 3] / np.maximum(aperture, _MIN_APERTURE)
+    return out
