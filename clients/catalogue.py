@@ -4,10 +4,12 @@ scene format's shape primitives, and the scenes they are placed in.
 Every class (``ObjectClass``) has a builder that takes a seeded ``numpy.random.Generator`` and returns a
 scene-file object entry (a dict of ``adapters/stair2/scene.py``, without name and pose), so that every trial
 draws a new instance of its class and the same seed draws the same one; the shapes' geometry (shape -> MuJoCo
-parts) is the adapter's (``adapters/stair2/objects.py``). Lengths in metres, density in kg/m^3. Hollow or
-porous real objects (a helmet, a cardboard tube, a coil of wire) are solid primitives here, so their density is
-the *effective* one: the real object's mass over the primitive's volume (a 0.4 kg helmet as a 4-litre
-ellipsoid is 100 kg/m^3); friction stays at or below MuJoCo's default 1.0 (DESIGN.md).
+parts) is the adapter's (``adapters/stair2/objects.py``). Lengths in metres, density in kg/m^3. The helmet is
+a hollow shell with a rim, the coil of wire a ring (torus) with an open hole, foam and styrofoam have compliant
+contacts (``FOAM_CONTACT``, ``STYROFOAM_CONTACT``), the U and tri-corner of seed 002 stand upright; objects
+that are still simplified (a cardboard tube as a solid capsule, a gamepad as a box) carry an *effective*
+density: the real object's mass over the shape's volume (``_massive``); friction stays at or below 1.0
+(DESIGN.md).
 
 - ``SINGLE_CLASSES``: the 13 novel classes of seed 000 Table 6.1 with its sizes (section 6.3: *small* fits in
   the hand, *medium* is about 1.5-3 times the hand, *large* is bigger). The BarrettHand's palm is about
@@ -125,9 +127,14 @@ def _cd_container(r: np.random.Generator) -> dict[str, Any]:  # a CD spindle: 12
                 _u(r, 500, 900), _u(r, 0.5, 0.7), (0.7, 0.75, 0.85, 1))
 
 
-def _helmet(r: np.random.Generator) -> dict[str, Any]:  # a bicycle helmet: 0.3-0.45 kg
-    radii = [_u(r, 0.12, 0.14), _u(r, 0.09, 0.11), _u(r, 0.08, 0.10)]
-    return _massive({"type": "ellipsoid", "radii": radii}, _u(r, 0.3, 0.45), _u(r, 0.6, 0.8), (0.2, 0.4, 0.9, 1))
+def _helmet(r: np.random.Generator) -> dict[str, Any]:
+    """A bicycle helmet: a hollow dome shell 24-28 x 18-22 x 11-13 cm (outer) with a 2-3 cm EPS wall, 0.3-0.45
+    kg; half the instances rest on their rim (opening down, as set down after riding), half upturned
+    (opening up, resting on the crown), so the rim and the inside are there to grasp as on the real one."""
+    radii = [_u(r, 0.12, 0.14), _u(r, 0.09, 0.11), _u(r, 0.11, 0.13)]
+    shape = {"type": "shell", "radii": radii, "wall": _u(r, 0.02, 0.03),
+             "opening": "up" if r.uniform() < 0.5 else "down", "segments": 16}
+    return _massive(shape, _u(r, 0.3, 0.45), _u(r, 0.6, 0.8), (0.2, 0.4, 0.9, 1))
 
 
 def _ski_boot(r: np.random.Generator) -> dict[str, Any]:  # an L lying on its side: foot + shaft, 1-1.5 kg
@@ -157,19 +164,27 @@ def _cardboard_tube(r: np.random.Generator) -> dict[str, Any]:  # a poster tube,
     return _massive(shape, _u(r, 0.2, 0.35), _u(r, 0.6, 0.8), (0.6, 0.45, 0.3, 1))
 
 
-def _foam(r: np.random.Generator) -> dict[str, Any]:  # polyurethane foam, 25-40 kg/m^3
-    return _obj({"type": "box", "size": [_u(r, 0.34, 0.42), _u(r, 0.2, 0.26), _u(r, 0.06, 0.12)]},
-                _u(r, 25, 40), _u(r, 0.8, 1.0), (0.95, 0.85, 0.4, 1))
+# compliant contacts (docs/simulation.md "Compliant objects"): MuJoCo solref (timeconst [s], dampratio) with its
+# default solimp; measured under a finger-link-sized capsule: foam ~0.7 N/mm (14 mm at 10 N), styrofoam ~5 N/mm
+# (2 mm at 10 N), MuJoCo's rigid default ~11 N/mm (0.9 mm)
+FOAM_CONTACT = {"solref": [0.08, 1.0], "solimp": [0.9, 0.95, 0.001, 0.5, 2.0]}
+STYROFOAM_CONTACT = {"solref": [0.03, 1.0], "solimp": [0.9, 0.95, 0.001, 0.5, 2.0]}
 
 
-def _styrofoam(r: np.random.Generator) -> dict[str, Any]:  # expanded polystyrene, 15-30 kg/m^3
-    return _obj({"type": "box", "size": [_u(r, 0.36, 0.45), _u(r, 0.25, 0.3), _u(r, 0.05, 0.10)]},
-                _u(r, 15, 30), _u(r, 0.5, 0.7), (0.98, 0.98, 0.98, 1))
+def _foam(r: np.random.Generator) -> dict[str, Any]:  # soft polyurethane foam, 25-40 kg/m^3, compliant
+    return {**_obj({"type": "box", "size": [_u(r, 0.34, 0.42), _u(r, 0.2, 0.26), _u(r, 0.06, 0.12)]},
+                   _u(r, 25, 40), _u(r, 0.8, 1.0), (0.95, 0.85, 0.4, 1)), "contact": FOAM_CONTACT}
 
 
-def _coil_of_wire(r: np.random.Generator) -> dict[str, Any]:  # a ring of cable lying flat, 0.8-1.3 kg
-    shape = {"type": "cup", "radius": _u(r, 0.17, 0.20), "height": _u(r, 0.04, 0.06), "wall": _u(r, 0.025, 0.035),
-             "segments": 20}
+def _styrofoam(r: np.random.Generator) -> dict[str, Any]:  # expanded polystyrene, 15-30 kg/m^3, stiffly compliant
+    return {**_obj({"type": "box", "size": [_u(r, 0.36, 0.45), _u(r, 0.25, 0.3), _u(r, 0.05, 0.10)]},
+                   _u(r, 15, 30), _u(r, 0.5, 0.7), (0.98, 0.98, 0.98, 1)), "contact": STYROFOAM_CONTACT}
+
+
+def _coil_of_wire(r: np.random.Generator) -> dict[str, Any]:
+    """A coil of cable lying flat: a torus 34-40 cm across, its bundle 4-6 cm thick, 0.8-1.3 kg; the hole is
+    open (a finger can go through it)."""
+    shape = {"type": "ring", "radius": _u(r, 0.17, 0.20), "tube_radius": _u(r, 0.02, 0.03), "segments": 20}
     return _massive(shape, _u(r, 0.8, 1.3), _u(r, 0.6, 0.8), (0.2, 0.2, 0.2, 1))
 
 
@@ -261,6 +276,22 @@ def _wood(kind: str) -> Builder:
     return build
 
 
+# seed 002 section II-C: objects "with significantly varying axis components in the axis perpendicular to the
+# table were tested as separate objects" (the U apart from the C): the U stands upright on its base bar, arms up
+# (roll pi/2 about its base's axis); the tri-corner stands on the ends of its three bars, corner up (its
+# diagonal (1, 1, 1) turned to -z: roll pi/4, then pitch pi - atan(1 / sqrt 2))
+UPRIGHT_U = {"roll": round(np.pi / 2, 6), "pitch": 0.0}
+UPRIGHT_TRI_CORNER = {"roll": round(np.pi / 4, 6), "pitch": round(float(np.pi - np.arctan(1.0 / np.sqrt(2.0))), 6)}
+
+
+def _tilted(build: Builder, tilt: dict[str, float]) -> Builder:
+    """A builder whose instances rest tilted (the scene format's pose roll / pitch; position and yaw stay the
+    scene's)."""
+    def tilted(r: np.random.Generator) -> dict[str, Any]:
+        return {**build(r), "pose": dict(tilt)}
+    return tilted
+
+
 def _shape(shape: Callable[[np.random.Generator], dict[str, Any]], density: tuple[float, float],
            rgba: tuple[float, ...]) -> Builder:
     def build(r: np.random.Generator) -> dict[str, Any]:
@@ -311,15 +342,14 @@ ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
     ObjectClass("15 powerstrip", "-", _shape(lambda r: {"type": "box", "size": [_u(r, 0.05, 0.06), _u(r, 0.25, 0.3),
                                                                                  _u(r, 0.035, 0.045)]},
                                              (600, 900), (0.95, 0.95, 0.95, 1))),
-    ObjectClass("16 U-shaped wood", "-", _wood("U")),
-    ObjectClass("17 tri-corner wood", "-", _wood("tri_corner")),
+    ObjectClass("16 U-shaped wood", "-", _tilted(_wood("U"), UPRIGHT_U)),
+    ObjectClass("17 tri-corner wood", "-", _tilted(_wood("tri_corner"), UPRIGHT_TRI_CORNER)),
     ObjectClass("18 full beer can", "-", _shape(lambda r: {"type": "cylinder", "radius": 0.033,
                                                            "height": _u(r, 0.115, 0.123)}, (950, 1050),
                                                 (0.8, 0.7, 0.2, 1))),
-    ObjectClass("19 coil of wire", "-", lambda r: _massive({"type": "cup", "radius": _u(r, 0.07, 0.08),
-                                                           "height": _u(r, 0.04, 0.05), "wall": 0.02,
-                                                           "segments": 16}, _u(r, 0.4, 0.6), _u(r, 0.6, 0.8),
-                                                          (0.2, 0.2, 0.2, 1))),
+    ObjectClass("19 coil of wire", "-", lambda r: _massive({"type": "ring", "radius": _u(r, 0.07, 0.08),
+                                                           "tube_radius": _u(r, 0.02, 0.025), "segments": 16},
+                                                          _u(r, 0.4, 0.6), _u(r, 0.6, 0.8), (0.2, 0.2, 0.2, 1))),
 )
 """Seed 002 Table I (index and name); wood shapes are the scene format's L, C, U and tri_corner; the slingshot is
 a U of thinner bars, the coil a flat ring."""
@@ -462,8 +492,9 @@ def declutter_scene(layout: str, rng: np.random.Generator, n_objects: int = 5) -
 
 def orthogonal_scene(cls: ObjectClass, rng: np.random.Generator, yaw: float) -> dict[str, Any]:
     """One seed 002 object at orientation ``yaw`` [rad] about z, at a random spot of the central region."""
-    obj = {"name": "target", **cls.build(rng),
-           "pose": {"x": _u(rng, 0.52, 0.68), "y": _u(rng, -0.15, 0.15), "yaw": round(float(yaw), 4)}}
+    entry = cls.build(rng)
+    obj = {"name": "target", **entry, "pose": {**entry.get("pose", {}), "x": _u(rng, 0.52, 0.68),
+                                               "y": _u(rng, -0.15, 0.15), "yaw": round(float(yaw), 4)}}
     return scene_document(f"orthogonal_{cls.name.split()[0]}", [obj])
 
 

@@ -7,8 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from stairgrasp.adapters.stair2.objects import build_parts, parts_bounds
-from stairgrasp.adapters.stair2.scene import place_objects, scene_from_dict
+from stairgrasp.adapters.stair2.objects import parts_bounds
+from stairgrasp.adapters.stair2.scene import object_parts, place_objects, scene_from_dict
+from stairgrasp.adapters.stair2.world import WorldConfig, build_world_spec
 from stairgrasp.clients.catalogue import (NOVEL_CLASSES, TRAINING_CLASSES, CatalogueError, all_classes, class_named,
                                           scene_document, stream_scene)
 
@@ -27,11 +28,12 @@ def test_the_catalogue_holds_every_family() -> None:
 def test_every_class_builds_a_valid_scene_document(family: str, cls) -> None:
     for seed in range(3):
         entry = cls.build(np.random.default_rng(seed))
-        assert not {"name", "pose"} & set(entry)  # the scene gives those
+        assert "name" not in entry  # the scene gives it, and the position and yaw
+        assert set(entry.get("pose", {})) <= {"roll", "pitch"}  # a class may give a resting tilt only
         scene = scene_from_dict(scene_document("t", [{"name": "target", **entry}]))
         obj = scene.objects[0]
         assert 0.0 < obj.friction <= 1.0 and obj.density > 0
-        lo, hi = parts_bounds(build_parts(obj.shape))  # the adapter's geometry
+        lo, hi = parts_bounds(object_parts(obj))  # the adapter's geometry
         assert np.all(hi - lo > 0.002) and np.max(hi - lo) < 0.6
         assert len(place_objects(scene, np.random.default_rng(seed))) == 1
 
@@ -57,3 +59,17 @@ def test_stream_scenes_are_seeded_and_streams_independent() -> None:
         class_named(TRAINING_CLASSES, "teapot")
     with pytest.raises(CatalogueError):
         stream_scene(0, 0, 0, (), "empty")
+
+
+@pytest.mark.parametrize("family, cls", CLASSES, ids=[f"{f}/{c.name}" for f, c in CLASSES])
+def test_every_class_builds_a_valid_world_at_ten_instances(family: str, cls) -> None:
+    """Ten instances (bench single's default) each compose and compile (bench classes with the robot and their
+    hand pairs; the others without, to keep the test short) and rest on the table."""
+    config = WorldConfig() if family in ("single", "orthogonal") else WorldConfig(robot_xml=None)
+    for seed in range(10):
+        entry = cls.build(np.random.default_rng(100 + seed))
+        scene = scene_from_dict(scene_document("t", [{"name": "target", **entry}]))
+        spec, top_z, _ = build_world_spec(scene, config)
+        model = spec.compile()
+        assert model.body_mass[-1] > 0.0 and model.npair >= (11 if config.robot_xml else 1)
+        assert np.all(model.pair_friction[:, 0] <= 1.0) and np.all(model.geom_friction[:, 0] <= 1.0)

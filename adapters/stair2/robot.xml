@@ -56,6 +56,13 @@
        masses and gravity are unchanged. Measured on 80 fast trials of four novel classes: 8 held -> 17. -->
   <option timestep="0.002" gravity="0 0 -9.81" integrator="implicitfast" cone="elliptic" impratio="10"/>
 
+  <default>
+    <!-- the hand's contact faces: rubber / urethane pad, sliding friction 0.8 (see the header) -->
+    <default class="bh_pad">
+      <geom friction="0.8 0.005 0.0001"/>
+    </default>
+  </default>
+
   <worldbody>
     <body name="pedestal" pos="0 0 0">
       <inertial pos="0 0 0.352" mass="50" diaginertia="2.44 2.44 0.75"/>
@@ -105,23 +112,23 @@
                       <!-- BarrettHand: body frame = palm frame (flange rotated +90 deg about z, 80 mm out) -->
                       <body name="bh_palm" pos="0 0 0.14" quat="0.70710678 0 0 0.70710678" gravcomp="1">
                         <inertial pos="0 0 -0.04" mass="0.68" diaginertia="0.000812 0.001048 0.001134"/>
-                        <geom name="palm_geom" type="box" size="0.055 0.0445 0.04" pos="0 0 -0.04" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
-                        <geom name="palm_f3_knuckle_geom" type="box" size="0.025 0.0125 0.012" pos="-0.025 0 0.012" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
+                        <geom name="palm_geom" class="bh_pad" type="box" size="0.055 0.0445 0.04" pos="0 0 -0.04" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
+                        <geom name="palm_f3_knuckle_geom" class="bh_pad" type="box" size="0.025 0.0125 0.012" pos="-0.025 0 0.012" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
                         <site name="palm" pos="0 0 0" size="0.005"/>
 
                         <!-- F1: spread axis at y = -25 mm, spread rotates it about -z (away from F2) -->
                         <body name="f1_spread" pos="0 -0.025 0.012" gravcomp="1">
                           <inertial pos="0.025 0 0" mass="0.04" diaginertia="0.000004 0.0000103 0.0000104"/>
                           <joint name="f1_spread" type="hinge" axis="0 0 -1" range="0 3.14159265" armature="0.001" damping="0.05" actuatorfrcrange="-2 2"/>
-                          <geom name="f1_knuckle_geom" type="box" size="0.025 0.0125 0.012" pos="0.025 0 0" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
+                          <geom name="f1_knuckle_geom" class="bh_pad" type="box" size="0.025 0.0125 0.012" pos="0.025 0 0" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
                           <body name="f1_inner" pos="0.05 0 0" gravcomp="1">
                             <inertial pos="0.035 0 0" mass="0.08" diaginertia="0.0000053 0.0000353 0.0000353"/>
                             <joint name="f1_inner" type="hinge" axis="0 -1 0" range="0 2.44346095" armature="0.002" damping="0.02" actuatorfrcrange="-1.4 1.4"/>
-                            <geom name="f1_inner_geom" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                            <geom name="f1_inner_geom" class="bh_pad" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                             <body name="f1_outer" pos="0.07 0 0" quat="0.93358043 0 -0.35836795 0" gravcomp="1">
                               <inertial pos="0.025 0 0" mass="0.05" diaginertia="0.0000028 0.0000118 0.0000118"/>
                               <joint name="f1_outer" type="hinge" axis="0 -1 0" range="0 0.83775804" armature="0.001" damping="0.01" actuatorfrcrange="-0.8 0.8"/>
-                              <geom name="f1_outer_geom" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                              <geom name="f1_outer_geom" class="bh_pad" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                               <site name="f1_tip" pos="0.05 0 0" size="0.004"/>
                             </body>
                           </body>
@@ -131,15 +138,15 @@
                         <body name="f2_spread" pos="0 0.025 0.012" gravcomp="1">
                           <inertial pos="0.025 0 0" mass="0.04" diaginertia="0.000004 0.0000103 0.0000104"/>
                           <joint name="f2_spread" type="hinge" axis="0 0 1" range="0 3.14159265" armature="0.001" damping="0.05" actuatorfrcrange="-2 2"/>
-                          <geom name="f2_knuckle_geom" type="box" size="0.025 0.0125 0.012" pos="0.025 0 0" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
+                          <geom name="f2_knuckle_geom" class="bh_pad" type="box" size="0.025 0.0125 0.012" pos="0.025 0 0" contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
                           <body name="f2_inner" pos="0.05 0 0" gravcomp="1">
                             <inertial pos="0.035 0 0" mass="0.08" diaginertia="0.0000053 0.0000353 0.0000353"/>
                             <joint name="f2_inner" type="hinge" axis="0 -1 0" range="0 2.44346095" armature="0.002" damping="0.02" actuatorfrcrange="-1.4 1.4"/>
-                            <geom name="f2_inner_geom" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                            <geom name="f2_inner_geom" class="bh_pad" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                             <body name="f2_outer" pos="0.07 0 0" quat="0.93358043 0 -0.35836795 0" gravcomp="1">
                               <inertial pos="0.025 0 0" mass="0.05" diaginertia="0.0000028 0.0000118 0.0000118"/>
                               <joint name="f2_outer" type="hinge" axis="0 -1 0" range="0 0.83775804" armature="0.001" damping="0.01" actuatorfrcrange="-0.8 0.8"/>
-                              <geom name="f2_outer_geom" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                              <geom name="f2_outer_geom" class="bh_pad" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                               <site name="f2_tip" pos="0.05 0 0" size="0.004"/>
                             </body>
                           </body>
@@ -149,11 +156,11 @@
                         <body name="f3_inner" pos="-0.05 0 0.012" quat="0 0 0 1" gravcomp="1">
                           <inertial pos="0.035 0 0" mass="0.08" diaginertia="0.0000053 0.0000353 0.0000353"/>
                           <joint name="f3_inner" type="hinge" axis="0 -1 0" range="0 2.44346095" armature="0.002" damping="0.02" actuatorfrcrange="-1.4 1.4"/>
-                          <geom name="f3_inner_geom" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                          <geom name="f3_inner_geom" class="bh_pad" type="capsule" size="0.0115 0.0235" pos="0.035 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                           <body name="f3_outer" pos="0.07 0 0" quat="0.93358043 0 -0.35836795 0" gravcomp="1">
                             <inertial pos="0.025 0 0" mass="0.05" diaginertia="0.0000028 0.0000118 0.0000118"/>
                             <joint name="f3_outer" type="hinge" axis="0 -1 0" range="0 0.83775804" armature="0.001" damping="0.01" actuatorfrcrange="-0.8 0.8"/>
-                            <geom name="f3_outer_geom" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
+                            <geom name="f3_outer_geom" class="bh_pad" type="capsule" size="0.0105 0.0145" pos="0.025 0 0" quat="0.70710678 0 0.70710678 0" contype="2" conaffinity="1" rgba="0.5 0.5 0.5 1"/>
                             <site name="f3_tip" pos="0.05 0 0" size="0.004"/>
                           </body>
                         </body>

@@ -17,8 +17,13 @@ A scene file::
 Lengths in metres, angles in radians, density in kg/m^3 (wood about 600, plastic about 1000, ceramic about
 2400), friction is MuJoCo's sliding coefficient and may not exceed 1.0 (DESIGN.md: physics stays honest).
 ``table.center`` is the (x, y) of the top's centre in the world, ``table.height`` the top surface's z; the world
-frame has z up and the arm base above the origin (docs/architecture.md). Objects rest upright in their
-canonical pose (``objects.py``) with the given or a random yaw.
+frame has z up and the arm base above the origin (docs/architecture.md). Objects rest in their canonical pose
+(``objects.py``) with the given or a random yaw, or tilted: ``"pose": {"roll": r, "pitch": p}`` (random
+position and yaw) or ``{"x", "y", "yaw", "roll", "pitch"}`` turns the object about its x then y axis and
+re-bases it on the table (seed 002's upright U: roll pi/2). ``"contact": {"solref": [timeconst, dampratio],
+"solimp": [dmin, dmax, width, midpoint, power]}`` makes an object's contacts compliant (foam; MuJoCo's soft
+constraint parameters, docs/simulation.md). A scene's optional ``pad_friction`` (<= 1.0) replaces the hand's
+pad friction of robot.xml (``world.py``).
 
 Random placement (seed 000 section 6.3: "one object was placed randomly on a table in front of the robot";
 section 6.4: clutter of objects "placed randomly but close to each other (possibly even touching)") draws,
@@ -40,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .objects import SHAPE_TYPES, ObjectError, ShapeSpec, build_parts, parts_bounds
+from .objects import SHAPE_TYPES, ObjectError, Part, ShapeSpec, build_parts, parts_bounds, tilt_parts
 
 __all__ = [
     "MAX_FRICTION",
@@ -55,6 +60,7 @@ __all__ = [
     "list_scenes",
     "load_scene",
     "mesh_scene",
+    "object_parts",
     "place_objects",
     "scene_from_dict",
 ]
@@ -110,7 +116,10 @@ class Placement:
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """One object: name, shape, density [kg/m^3], sliding friction, pose (None = random), colour."""
+    """One object: name, shape, density [kg/m^3], sliding friction, pose (None = random position and yaw),
+    colour, resting tilt (roll about x, then pitch about y [rad]: a resting pose other than the canonical one,
+    ``objects.tilt_parts``), and its contact softness (MuJoCo's ``solref`` (timeconst [s], dampratio) and
+    ``solimp`` (dmin, dmax, width [m], midpoint, power); None = MuJoCo's defaults, a rigid contact)."""
 
     name: str
     shape: ShapeSpec
@@ -118,6 +127,9 @@ class ObjectSpec:
     friction: float
     pose: Pose2D | None = None
     rgba: tuple[float, float, float, float] = (0.8, 0.55, 0.3, 1.0)
+    tilt: tuple[float, float] = (0.0, 0.0)
+    solref: tuple[float, float] | None = None
+    solimp: tuple[float, float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -128,6 +140,7 @@ class Scene:
     table: Table
     placement: Placement
     objects: tuple[ObjectSpec, ...]
+    pad_friction: float | None = None  # the hand's pad friction; None = robot.xml's (world.py)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -185,8 +198,13 @@ _SHAPE_PARAMS: dict[str, dict[str, tuple[str, object]]] = {
     "U": {"length": ("len", None), "width": ("len", 0.04), "thickness": ("len", 0.02)},
     "C": {"length": ("len", None), "width": ("len", 0.04), "thickness": ("len", 0.02)},
     "tri_corner": {"length": ("len", None), "width": ("len", 0.04), "thickness": ("len", 0.02)},
+    "shell": {"radii": ("len3", None), "wall": ("len", 0.005), "opening": ("opening", "down"),
+              "segments": ("segments", 16)},
+    "ring": {"radius": ("len", None), "tube_radius": ("len", None), "segments": ("segments", 20)},
     "mesh": {"path": ("path", None), "scale": ("scale", 1.0)},
 }
+SOLREF_RANGE = ((0.004, 1.0), (0.1, 2.0))  # timeconst >= 2 timesteps (MuJoCo's advice), dampratio
+SOLIMP_RANGE = ((1e-4, 0.9999), (1e-4, 0.9999), (1e-4, 0.2), (1e-4, 0.9999), (1.0, 10.0))
 
 
 def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
@@ -211,6 +229,10 @@ def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
             params[p] = raw
         elif kind == "scale":
             params[p] = _num(raw, w, 1e-4, 1e4)
+        elif kind == "opening":
+            if raw not in ("up", "down"):
+                raise SceneError(f"{w}: expected \"up\" or \"down\", got {raw!r}")
+            params[p] = raw
         elif kind == "path":
             if not isinstance(raw, str) or not raw:
                 raise SceneError(f"{w}: expected a file path string, got {raw!r}")
@@ -225,6 +247,10 @@ def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
         raise SceneError(f"{where}: a bowl needs base_radius < radius and wall < height")
     if t == "cup" and not (2 * g("wall") < g("radius") and g("wall") < g("height")):  # type: ignore[operator]
         raise SceneError(f"{where}: a cup needs 2 * wall < radius and wall < height")
+    if t == "shell" and not 2 * g("wall") < min(g("radii")):  # type: ignore[operator, type-var]
+        raise SceneError(f"{where}: a shell needs 2 * wall < its smallest radius")
+    if t == "ring" and not 2 * g("tube_radius") < g("radius"):  # type: ignore[operator]
+        raise SceneError(f"{where}: a ring needs 2 * tube_radius < radius (else it has no hole)")
     if t in ("L", "U", "C", "tri_corner") and not g("length") > 3 * g("width"):  # type: ignore[operator]
         raise SceneError(f"{where}: a {t} shape needs length > 3 * width")
     return ShapeSpec(t, tuple(params.items()))
@@ -233,7 +259,8 @@ def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
 def scene_from_dict(d: object, base_dir: Path | str = SCENES_DIR, where: str = "scene") -> Scene:
     """Validate a parsed scene document. Mesh paths are relative to ``base_dir``. Raises ``SceneError``."""
     base_dir = Path(base_dir)
-    d = _obj(d, where, {"name", "description", "table", "placement", "objects"}, {"name", "objects"})
+    d = _obj(d, where, {"name", "description", "table", "placement", "objects", "pad_friction"},
+             {"name", "objects"})
     name = d["name"]
     if not isinstance(name, str) or not name:
         raise SceneError(f"{where}.name: expected a non-empty string, got {name!r}")
@@ -270,19 +297,38 @@ def scene_from_dict(d: object, base_dir: Path | str = SCENES_DIR, where: str = "
     out = []
     for i, od in enumerate(objs):
         w = f"{where}.objects[{i}]"
-        od = _obj(od, w, {"name", "shape", "density", "friction", "pose", "rgba"}, {"shape", "density"})
+        od = _obj(od, w, {"name", "shape", "density", "friction", "pose", "rgba", "contact"}, {"shape", "density"})
         oname = od.get("name", f"object{i}")
         if not isinstance(oname, str) or not oname.replace("_", "").isalnum():
             raise SceneError(f"{w}.name: expected letters, digits and underscores, got {oname!r}")
         pose_raw = od.get("pose", "random")
-        if pose_raw == "random":
-            pose = None
-        else:
-            pr = _obj(pose_raw, f"{w}.pose", {"x", "y", "yaw"}, {"x", "y"})
-            pose = Pose2D(_num(pr["x"], f"{w}.pose.x [m]"), _num(pr["y"], f"{w}.pose.y [m]"),
-                          _num(pr.get("yaw", 0.0), f"{w}.pose.yaw [rad]", -2 * math.pi, 2 * math.pi))
-            if not table.contains(np.array([pose.x, pose.y])).all():
-                raise SceneError(f"{w}.pose: ({pose.x}, {pose.y}) is not on the table top")
+        pose, tilt = None, (0.0, 0.0)
+        if pose_raw != "random":
+            pr = _obj(pose_raw, f"{w}.pose", {"x", "y", "yaw", "roll", "pitch"})
+            tilt = (_num(pr.get("roll", 0.0), f"{w}.pose.roll [rad]", -math.pi, math.pi),
+                    _num(pr.get("pitch", 0.0), f"{w}.pose.pitch [rad]", -math.pi, math.pi))
+            if ("x" in pr) != ("y" in pr):
+                raise SceneError(f"{w}.pose: give both x and y (a fixed position) or neither (a random one)")
+            if "yaw" in pr and "x" not in pr:
+                raise SceneError(f"{w}.pose: a yaw needs x and y (a random position draws its yaw too)")
+            if "x" in pr:
+                pose = Pose2D(_num(pr["x"], f"{w}.pose.x [m]"), _num(pr["y"], f"{w}.pose.y [m]"),
+                              _num(pr.get("yaw", 0.0), f"{w}.pose.yaw [rad]", -2 * math.pi, 2 * math.pi))
+                if not table.contains(np.array([pose.x, pose.y])).all():
+                    raise SceneError(f"{w}.pose: ({pose.x}, {pose.y}) is not on the table top")
+        solref = solimp = None
+        if "contact" in od:
+            cd = _obj(od["contact"], f"{w}.contact", {"solref", "solimp"})
+            if "solref" in cd:
+                solref = _vec(cd["solref"], 2, f"{w}.contact.solref")
+                for i, (lo, hi) in enumerate(SOLREF_RANGE):
+                    _num(solref[i], f"{w}.contact.solref[{i}]", lo, hi)
+            if "solimp" in cd:
+                solimp = _vec(cd["solimp"], 5, f"{w}.contact.solimp")
+                for i, (lo, hi) in enumerate(SOLIMP_RANGE):
+                    _num(solimp[i], f"{w}.contact.solimp[{i}]", lo, hi)
+                if solimp[0] > solimp[1]:
+                    raise SceneError(f"{w}.contact.solimp: dmin {solimp[0]} exceeds dmax {solimp[1]}")
         out.append(ObjectSpec(
             name=oname,
             shape=_shape(od["shape"], f"{w}.shape", base_dir),
@@ -290,11 +336,14 @@ def scene_from_dict(d: object, base_dir: Path | str = SCENES_DIR, where: str = "
             friction=_num(od.get("friction", 0.8), f"{w}.friction", 0.0, MAX_FRICTION),
             pose=pose,
             rgba=_vec(od.get("rgba", ObjectSpec.rgba), 4, f"{w}.rgba", 0.0, 1.0),  # type: ignore[arg-type]
+            tilt=tilt, solref=solref, solimp=solimp,  # type: ignore[arg-type]
         ))
     names = [o.name for o in out]
     if len(set(names)) != len(names):
         raise SceneError(f"{where}.objects: object names must be unique, got {names}")
-    return Scene(name=name, table=table, placement=placement, objects=tuple(out))
+    pad = d.get("pad_friction")
+    pad_friction = None if pad is None else _num(pad, f"{where}.pad_friction", 0.0, MAX_FRICTION)
+    return Scene(name=name, table=table, placement=placement, objects=tuple(out), pad_friction=pad_friction)
 
 
 def load_scene(name_or_path: str | Path) -> Scene:
@@ -332,10 +381,19 @@ def mesh_scene(mesh_path: str | Path, density: float = 1000.0, friction: float =
 # placement
 
 
+def object_parts(obj: ObjectSpec) -> tuple[Part, ...]:
+    """An object's geoms in its object frame, its resting tilt applied (resting on z = 0). Raises
+    ``SceneError``."""
+    try:
+        return tilt_parts(build_parts(obj.shape), *obj.tilt)
+    except ObjectError as e:
+        raise SceneError(f"object {obj.name!r}: {e}") from e
+
+
 def footprint(obj: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
     """Footprint rectangle in the object frame: centre (2,) and half extents (2,) [m]."""
     try:
-        lo, hi = parts_bounds(build_parts(obj.shape))
+        lo, hi = parts_bounds(object_parts(obj))
     except ObjectError as e:
         raise SceneError(f"object {obj.name!r}: {e}") from e
     return (lo[:2] + hi[:2]) / 2.0, (hi[:2] - lo[:2]) / 2.0

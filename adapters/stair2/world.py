@@ -4,8 +4,15 @@ The world is composed with ``mujoco.MjSpec`` around the robot's own MJCF, so ``r
 source of truth for the arm and hand: the composer only adds bodies to the world body (a floor plane, the
 table, one free body per object, the camera site) and enforces gravity 9.81 m/s^2 down (DESIGN.md "Simulation
 and how a grasp is judged"). Object contacts use ``condim`` 4 (sliding + torsional friction, MuJoCo's default
-coefficients 0.005 torsional, 0.0001 rolling) with the scene's sliding friction; MuJoCo takes the larger
-friction of a contact's two geoms.
+coefficients 0.005 torsional, 0.0001 rolling) with the scene's sliding friction. **Pair rule**: every hand geom x
+object geom and table top x object geom is an explicit MuJoCo ``<pair>`` (which replaces the dynamic contact of
+the same geoms) whose sliding friction is the geometric mean of the two geoms' coefficients,
+sqrt(mu_1 mu_2) (``pair_friction``; Box2D's mixing rule). A hand pair's ``solref``/``solimp`` are the object's
+(a compliant object is soft under a finger); a table pair keeps MuJoCo's rigid defaults (the support spreads an
+object's weight over a face, so real foam barely compresses there, while MuJoCo's few contact points would
+sink it). Other pairs (object-object, arm, floor) keep
+MuJoCo's rule, the larger of the two coefficients, all <= 1.0. The hand's pad friction is robot.xml's (class
+``bh_pad``) unless ``WorldConfig.pad_friction`` or the scene's ``pad_friction`` replaces it.
 
 The camera (``camera.py``) is fixed on the robot frame, above and behind the arm and looking down at the table,
 as STAIR's SwissRanger is (seed 000 section 3.1, figure 3.1a): by default 0.20 m behind the ``base`` body
@@ -33,12 +40,12 @@ import numpy as np
 
 from .camera import DepthFrame, ToFCamera, ToFConfig
 from .hand_control import set_hand as _set_hand
-from .objects import ObjectError, Part, build_parts
+from .objects import Part
 from .robot import BARRETT_HAND, MJCF_PATH, STAIR2
-from .scene import Pose2D, Scene, SceneError, load_scene, place_objects
+from .scene import MAX_FRICTION, Pose2D, Scene, SceneError, load_scene, object_parts, place_objects
 
 __all__ = ["CameraMount", "LabelledFrame", "ROBOT_XML", "SimWorld", "StaticWorld", "WorldConfig", "WorldError",
-           "build_world_spec"]
+           "build_world_spec", "pair_friction"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +55,8 @@ ARM_JOINTS = STAIR2.arm_joints
 PARKED_XY = (-2.0, 2.5)  # where removed objects go: the floor behind the robot, out of the camera's view [m]
 PARKED_SPACING = 0.45  # [m] along -y between parked objects, so that they never touch
 PARKED_DROP_Z = 0.3  # [m] parked objects are dropped from this height onto the floor
+HAND_ROOT_BODY = "bh_palm"  # the hand's root body in robot.xml: its subtree's geoms carry the pad friction
+TORSIONAL, ROLLING = 0.005, 0.0001  # MuJoCo's default torsional and rolling coefficients
 _GEOM_TYPES = {
     "box": mujoco.mjtGeom.mjGEOM_BOX,
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -55,6 +64,7 @@ _GEOM_TYPES = {
     "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
     "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID,
     "mesh": mujoco.mjtGeom.mjGEOM_MESH,
+    "hull": mujoco.mjtGeom.mjGEOM_MESH,
 }
 
 
@@ -96,6 +106,8 @@ class WorldConfig:
         drop_height: objects are placed this far above the table and fall onto it [m].
         home_q_arm: the arm configuration during reset and settling (the WAM home pose, ROBOT_FACTS.md);
             None = the robot file's ``qpos0``. J4 is clipped to its 3.1 rad limit (the facts say 3.13).
+        pad_friction: the hand's pad sliding friction in [0, 1]; None = robot.xml's (0.8). A scene's own
+            ``pad_friction`` takes precedence.
     """
 
     robot_xml: Path | None = ROBOT_XML
@@ -104,10 +116,20 @@ class WorldConfig:
     settle_s: float = 0.4
     drop_height: float = 0.002
     home_q_arm: tuple[float, ...] | None = (0.0, -2.0, 0.0, 3.1, 0.0, 0.0, 0.0)
+    pad_friction: float | None = None
 
     def __post_init__(self) -> None:
         if not self.settle_s >= 0.0 or not 0.0 <= self.drop_height <= 0.1:
             raise WorldError(f"settle_s must be >= 0 and drop_height in [0, 0.1] m, got {self}")
+        if self.pad_friction is not None and not 0.0 <= self.pad_friction <= MAX_FRICTION:
+            raise WorldError(f"pad_friction must be in [0, {MAX_FRICTION}] (DESIGN.md: physics stays honest), "
+                             f"got {self.pad_friction}")
+
+
+def pair_friction(mu_1: float, mu_2: float) -> float:
+    """The sliding friction of an explicit contact pair: the geometric mean sqrt(mu_1 mu_2) of its geoms'
+    coefficients (between the smaller and the larger, so never above 1.0 when both are <= 1.0)."""
+    return math.sqrt(max(mu_1, 0.0) * max(mu_2, 0.0))
 
 
 def _base_position(robot_xml: Path) -> np.ndarray:
@@ -156,23 +178,43 @@ def build_world_spec(scene: Scene, config: WorldConfig = WorldConfig()) -> tuple
             tb.add_geom(name=f"table_leg{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.025, 0.025, leg_h / 2],
                         pos=[lx * (sx / 2 - 0.04), ly * (sy / 2 - 0.04), leg_h / 2], rgba=[0.4, 0.3, 0.25, 1])
 
+    hand: list[tuple[str, float]] = []  # (geom name, sliding friction) of the hand's geoms
+    if config.robot_xml is not None:
+        pad = scene.pad_friction if scene.pad_friction is not None else config.pad_friction
+        root = spec.body(HAND_ROOT_BODY)
+        if root is None:
+            raise WorldError(f"{config.robot_xml}: no body {HAND_ROOT_BODY!r} (the hand's root)")
+        for g in root.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+            if pad is not None:
+                g.friction = [pad, g.friction[1], g.friction[2]]
+            hand.append((g.name, float(g.friction[0])))
+    surfaces = [*hand, ("table_top", float(table.friction))]
+
     for o in scene.objects:
-        try:
-            parts = build_parts(o.shape)
-        except ObjectError as e:
-            raise SceneError(f"object {o.name!r}: {e}") from e
+        parts = object_parts(o)
         body = wb.add_body(name=f"obj_{o.name}", pos=[table.center[0], table.center[1], top_z + 0.05])
         body.add_freejoint(name=f"obj_{o.name}_free")
+        soft = {k: list(v) for k, v in (("solref", o.solref), ("solimp", o.solimp)) if v is not None}
         for k, p in enumerate(parts):
-            kw = dict(name=f"obj_{o.name}_g{k}", type=_GEOM_TYPES[p.kind], pos=list(p.pos), quat=list(p.quat_wxyz),
-                      density=o.density, friction=[o.friction, 0.005, 0.0001], condim=4, rgba=list(o.rgba))
+            gname = f"obj_{o.name}_g{k}"
+            kw = dict(name=gname, type=_GEOM_TYPES[p.kind], pos=list(p.pos), quat=list(p.quat_wxyz),
+                      density=o.density, friction=[o.friction, TORSIONAL, ROLLING], condim=4, rgba=list(o.rgba),
+                      **soft)
             if p.kind == "mesh":
                 mesh_name = f"obj_{o.name}_mesh{k}"
                 spec.add_mesh(name=mesh_name, file=p.mesh_path, scale=[p.mesh_scale] * 3)
                 kw["meshname"] = mesh_name
+            elif p.kind == "hull":
+                mesh_name = f"obj_{o.name}_hull{k}"
+                spec.add_mesh(name=mesh_name, uservert=p.vertex_array().reshape(-1).tolist())
+                kw["meshname"] = mesh_name
             else:
                 kw["size"] = list(p.size) + [0.0] * (3 - len(p.size))
             body.add_geom(**kw)
+            for sname, mu in surfaces:  # the table's support is spread over a face: rigid (see the docstring)
+                f = pair_friction(mu, o.friction)
+                spec.add_pair(name=f"pair_{sname}_{gname}", geomname1=sname, geomname2=gname, condim=4,
+                              friction=[f, f, TORSIONAL, ROLLING, ROLLING], **(soft if sname != "table_top" else {}))
 
     T_world_camera = config.mount.T_world_camera(p_base)
     q_site = _quat_from_matrix(T_world_camera[:3, :3])
@@ -478,7 +520,7 @@ class StaticWorld:
         if not (hx > 0 and hy > 0 and table_half_thickness > 0 and floor_half_size > 0):
             raise WorldError(f"table and floor sizes must be positive, got table half size {table_half_size}, "
                              f"half thickness {table_half_thickness}, floor half size {floor_half_size}")
-        bad = sorted({p.kind for parts in objects for p in parts} - (set(_GEOM_TYPES) - {"mesh"}))
+        bad = sorted({p.kind for parts in objects for p in parts} - (set(_GEOM_TYPES) - {"mesh", "hull"}))
         if bad:
             raise WorldError(f"a static world takes primitive parts only, got {bad}")
         xml = [f'<geom type="plane" size="{floor_half_size} {floor_half_size} 0.1"/>',
