@@ -117,8 +117,8 @@ def test_training_is_deterministic_and_the_file_round_trips(tmp_path) -> None:
 
 
 def test_rebuild_is_deterministic(tmp_path) -> None:
-    a = rebuild_shipped_model(tmp_path / "a.json", seed=5, n_scenes=2)
-    b = rebuild_shipped_model(tmp_path / "b.json", seed=5, n_scenes=2)
+    a = rebuild_shipped_model(tmp_path / "a.json", seed=5, n_scenes=2, labels="proxy")
+    b = rebuild_shipped_model(tmp_path / "b.json", seed=5, n_scenes=2, labels="proxy")
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes() and a.sha256 == b.sha256
 
 

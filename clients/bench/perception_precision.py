@@ -12,11 +12,14 @@ of classes the grasp-point classifier never saw, the catalogue's ``NOVEL_CLASSES
 - a point *leads to a held grasp* when one of its best 3 candidates by score is held in a fast trial (reset to
   the same scene and seed before each trial). Candidates whose pre-grasp the trial cannot reach are skipped
   without counting (a planner would fall back past them), at most 10 attempts per point; a point without any
-  candidate counts as not held.
+  candidate counts as not held (``clients/training/perception_trials.point_outcomes``, the rule that labels the
+grasp-point model's training data). ``--perception-model F`` scores the same frames with another grasp-point
+model file (its feature set taken from its feature names) instead of the shipped one.
 
 Precision = held points / points, over all scenes. Numbers only; nothing is asserted.
 
     stairgrasp bench perception-precision [--scenes 12] [--jobs 2] [--seed 0] [--tries 3] [--selection-model F]
+        [--perception-model F]
 """
 
 from __future__ import annotations
@@ -39,7 +42,8 @@ log = logging.getLogger(__name__)
 
 BENCH_STREAM = 7  # seed-sequence branch of these scenes (training uses 0, the selection held-out set 1)
 OPTIONS = (SuiteOption("--scenes", int, 12, "held-out scenes"),
-           SuiteOption("--tries", int, 3, "simulated trials per point (best by score)"))
+           SuiteOption("--tries", int, 3, "simulated trials per point (best by score)"),
+           SuiteOption("--perception-model", str, "", "grasp-point model file (default: the shipped one)"))
 
 
 @dataclass(frozen=True)
@@ -62,47 +66,14 @@ def bench_scene(seed: int, index: int) -> tuple[Any, int, str]:
     return scene, world_seed, NOVEL_CLASSES[index % len(NOVEL_CLASSES)].name
 
 
-def _held_points(world: Any, world_seed: int, view: Any, points: np.ndarray, model: Any,
-                 config: PrecisionConfig) -> tuple[np.ndarray, int, int, int]:
-    """Per point: held (n,) bool; the points with a candidate, the simulated trials and the skipped
-    unreachable pre-grasps."""
-    from stairgrasp.clients.simloop import candidates, stair2_robot, try_candidates, wire_features
-    from stairgrasp.services.selection import score
-
-    robot = stair2_robot()
-    held = np.zeros(len(points), dtype=bool)
-    if len(points) == 0:
-        return held, 0, 0, 0
-    cands = candidates(view, robot, "full", points=points)
-    if not cands:
-        return held, 0, 0, 0
-    T = np.array([c.T_world_palm for c in cands])
-    p_good = score(model, wire_features(view.cloud, T, np.array([c.opening for c in cands]), robot.hand, False))
-    source = np.array([c.point_index for c in cands])
-    trials = unreachable = 0
-    for i in range(len(points)):
-        mine = np.nonzero(source == i)[0]
-        mine = mine[np.argsort(-p_good[mine], kind="stable")]
-        tried = 0
-        for _, r in try_candidates(world, world_seed, cands, mine[:config.max_attempts]):
-            if r.failure == "pregrasp":
-                unreachable += 1
-                continue
-            tried += 1
-            trials += 1
-            if r.held:
-                held[i] = True
-                break
-            if tried >= config.tries:
-                break
-    return held, len(np.unique(source)), trials, unreachable
-
-
-def run_scene(args: tuple[int, int, str, PrecisionConfig]) -> dict[str, Any]:
+def run_scene(args: tuple[int, int, str, str, PrecisionConfig]) -> dict[str, Any]:
     """Both point sets of one held-out scene."""
-    seed, index, model_path, config = args
+    seed, index, model_path, perception_model_path, config = args
     from stairgrasp.adapters.stair2.world import SimWorld
     from stairgrasp.clients.simloop import capture
+    from stairgrasp.clients.training.perception_trials import point_outcomes
+    from stairgrasp.services.perception import FeatureConfig, PerceptionConfig, perceive
+    from stairgrasp.services.perception import load_model as load_point_model
     from stairgrasp.services.selection import load_model
 
     model = load_model(model_path)
@@ -110,7 +81,13 @@ def run_scene(args: tuple[int, int, str, PrecisionConfig]) -> dict[str, Any]:
     with SimWorld(scene, seed=world_seed) as world:
         view = capture(world)
         result = view.perception
-        top = np.asarray(result.grasp_points.points_world)[: config.n_points]
+        grasp_points = result.grasp_points
+        if perception_model_path:  # another grasp-point model on the same frame (the reset re-seeds its noise)
+            point_model = load_point_model(perception_model_path)
+            world.reset(seed=world_seed)
+            config_p = PerceptionConfig(features=FeatureConfig.for_names(point_model.feature_names))
+            grasp_points = perceive(world.capture(), config_p, model=point_model).grasp_points
+        top = np.asarray(grasp_points.points_world)[: config.n_points]
         labels = np.asarray(result.point_segment)
         out: dict[str, Any] = {"scene": index, "class": kind}
         if not result.segments:
@@ -122,9 +99,9 @@ def run_scene(args: tuple[int, int, str, PrecisionConfig]) -> dict[str, Any]:
                                                             replace=False)
             uniform = view.cloud[pick].astype(np.float64)
         for name, pts in (("perceive", top), ("uniform", uniform)):
-            held, searched, trials, unreachable = _held_points(world, world_seed, view, pts, model, config)
-            out[name] = {"points": len(pts), "held": int(held.sum()), "with_candidates": searched,
-                         "trials": trials, "unreachable": unreachable}
+            o = point_outcomes(world, world_seed, view, pts, model, config.tries, config.max_attempts)
+            out[name] = {"points": len(pts), "held": int(o.held.sum()), "with_candidates": int(o.with_candidates.sum()),
+                         "trials": o.trials, "unreachable": o.unreachable}
     return out
 
 
@@ -148,7 +125,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     config = PrecisionConfig(tries=options.param("tries"))
     model_path = options.selection_model or str(SHIPPED_MODEL_PATH)
     t0 = time.perf_counter()
-    tasks = [(seed, i, model_path, config) for i in range(n_scenes)]
+    perception_model = options.param("perception_model")
+    tasks = [(seed, i, model_path, perception_model, config) for i in range(n_scenes)]
     if jobs <= 1:
         rows = [run_scene(t) for t in tasks]
     else:
@@ -157,7 +135,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     classes = [c.name for c in NOVEL_CLASSES]
     lines = [f"command: stairgrasp bench perception-precision --scenes {n_scenes} --jobs {jobs} --seed {seed} "
-             f"--tries {config.tries}",
+             f"--tries {config.tries}" + (f" --perception-model {perception_model}" if perception_model else ""),
              f"{n_scenes} held-out scenes ({', '.join(classes)} cycled), {wall:.0f} s wall with {jobs} job(s)"]
     sets: dict[str, Any] = {}
     for name in ("perceive", "uniform"):

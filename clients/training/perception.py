@@ -51,7 +51,10 @@ __all__ = [
     "sample_box_surface",
     "sample_cylinder_surface",
     "synthetic_training_scenes",
+    "TRIAL_C",
+    "TRIAL_LABELS",
     "train",
+    "train_on_trials",
 ]
 
 log = logging.getLogger(__name__)
@@ -366,9 +369,10 @@ def train(
     C: float = 1.0,
     seed: int = 0,
     metadata: dict | None = None,
+    labels: str = "training.graspable_proxy",
 ) -> GraspPointModel:
     """Fit ``Pipeline(StandardScaler, LogisticRegression)`` (class-balanced, lbfgs: deterministic) and return it
-    as a ``GraspPointModel``."""
+    as a ``GraspPointModel``; ``labels`` names where the labels came from (the file's metadata)."""
     names = PerceptionConfig().features.names if feature_names is None else tuple(feature_names)
     if dataset.X.shape[1] != len(names):
         raise ConfigError(f"dataset has {dataset.X.shape[1]} features, names list {len(names)}")
@@ -391,7 +395,7 @@ def train(
         "n_samples": int(y.size),
         "positive_share": round(float(y.mean()), 6),
         "train_accuracy": round(accuracy, 6),
-        "labels": "training.graspable_proxy",  # the name the shipped file records (rebuilt byte for byte)
+        "labels": labels,
         **(metadata or {}),
     }
     return GraspPointModel(
@@ -399,13 +403,43 @@ def train(
     )
 
 
+TRIAL_LABELS = "training.perception_trials.point_outcomes"
+"""The ``labels`` metadata of a model trained on trial outcomes."""
+
+TRIAL_C = 0.1
+"""Inverse L2 strength of the trial-trained model (a few thousand correlated points, 53 features)."""
+
+
+def train_on_trials(dataset, C: float = TRIAL_C, seed: int = 0, metadata: dict | None = None) -> GraspPointModel:
+    """Fit the grasp-point model on a ``perception_trials.TrialDataset`` (label: the point leads to a held grasp).
+    The features are rounded to float32 first, so that the fit does not depend on the last bits of a
+    platform's float64 arithmetic."""
+    X = np.asarray(dataset.X, dtype=np.float32).astype(np.float64)
+    meta = {"n_scenes": dataset.meta["n_scenes"], "scene_seed": dataset.meta["seed"],
+            "stream": dataset.meta["stream"], "classes": dataset.meta["classes"],
+            "label_config": dataset.meta["config"],
+            "with_candidates_share": round(float(np.mean(dataset.with_candidates)), 6), **(metadata or {})}
+    return train(Dataset(X, dataset.y.astype(bool), dataset.scene_ids), dataset.feature_names, C=C, seed=seed,
+                 metadata=meta, labels=TRIAL_LABELS)
+
+
 def rebuild_shipped_model(
-    out: str | Path | None = None, seed: int = 0, n_scenes: int = 60, config: PerceptionConfig = PerceptionConfig()
+    out: str | Path | None = None, seed: int = 0, n_scenes: int = 48, config: PerceptionConfig = PerceptionConfig(),
+    jobs: int = 1, labels: str = "trials", trial_config=None,
 ) -> GraspPointModel:
-    """Regenerate the shipped model deterministically (same seed, same bytes) and write it to ``out``
-    (default: the shipped path). Returns the model."""
-    scenes = synthetic_training_scenes(seed, n_scenes)
-    dataset = build_dataset(scenes, config)
-    model = train(dataset, config.features.names, seed=seed, metadata={"n_scenes": n_scenes, "scene_seed": seed})
+    """Regenerate the shipped model deterministically (same seed, same bytes, any ``jobs``) and write it to
+    ``out`` (default: the shipped path). ``labels``: ``trials`` (simulated trials, ``perception_trials``:
+    ``n_scenes`` scenes) or ``proxy`` (``graspable_proxy`` on ``n_scenes`` synthetic scenes). Returns the model."""
+    if labels == "trials":
+        from .perception_trials import TrialLabelConfig, generate_trial_dataset
+
+        data = generate_trial_dataset(seed, n_scenes, jobs, config.features,
+                                      TrialLabelConfig() if trial_config is None else trial_config)
+        model = train_on_trials(data, seed=seed)
+    elif labels == "proxy":
+        dataset = build_dataset(synthetic_training_scenes(seed, n_scenes), config)
+        model = train(dataset, config.features.names, seed=seed, metadata={"n_scenes": n_scenes, "scene_seed": seed})
+    else:
+        raise ConfigError(f"labels must be 'trials' or 'proxy', got {labels!r}")
     save_model(model, SHIPPED_MODEL_PATH if out is None else out)
     return model

@@ -12,6 +12,12 @@ Per point (11): depth gradient relative to depth, depth edge (largest jump to a 
 segment boundary [m], height above the support [m], gap to the segment top [m], relative height, segment top [m],
 segment horizontal extents (major, minor) [m], horizontal distance to the segment centroid [m] and that
 distance over half the major extent.
+Shape (``FeatureConfig.shape``, 10): what a closing hand meets at the point. Chords: the segment's extent [m]
+through the point along a horizontal closing direction, over the segment points in a slab (``chord_slab``)
+through the point across that direction, for the segment's major and minor horizontal axes and the two
+diagonals (major, minor, narrowest, widest); offsets of the point from the centroid along the major and minor
+axes [m] and as shares of the half extents; the local top (highest segment point within ``column_radius``
+horizontally, above the support) [m] and the point's depth below it [m].
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from .cloud import Cloud
 from .errors import ConfigError
 from .segment import Segment
 
-__all__ = ["FEATURE_NAMES", "FeatureConfig", "grasp_point_features"]
+__all__ = ["FEATURE_NAMES", "FeatureConfig", "chords", "column_tops", "grasp_point_features"]
 
 _PER_SCALE = ("share", "linearity", "planarity", "curvature", "normal_z", "spread", "rise", "offset_xy")
 _PER_POINT = (
@@ -40,26 +46,60 @@ _PER_POINT = (
     "radial_distance",
     "radial_ratio",
 )
+_SHAPE = (
+    "chord_major",
+    "chord_minor",
+    "chord_narrowest",
+    "chord_widest",
+    "offset_major",
+    "offset_minor",
+    "offset_major_ratio",
+    "offset_minor_ratio",
+    "column_top",
+    "column_depth",
+)
 
 
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Feature settings: patch half-widths [px] (3, 7 and 15 px patches: about 1.5, 3.5 and 7.5 cm at 1 m for
-    the SwissRanger), the depth-edge cap [m] and the boundary-distance cap [px]."""
+    """Feature settings: patch half-widths [px] (3, 7, 15 and 31 px patches: about 1.5, 3.5, 7.5 and 15 cm at
+    1 m for the SwissRanger; the last is the hand's scale), the depth-edge cap [m], the boundary-distance cap
+    [px]; ``shape``: the shape features (module docstring), with the chord slab's half-width [m] (bins of this
+    width, the point's bin and its two neighbours) and the local-top radius [m]."""
 
     patch_half_widths: tuple[int, ...] = (1, 3, 7)
     edge_cap: float = 0.1
     boundary_cap: int = 8
+    shape: bool = False
+    chord_slab: float = 0.01
+    column_radius: float = 0.02
 
     def __post_init__(self) -> None:
         if not self.patch_half_widths or any(w < 1 or w > 50 for w in self.patch_half_widths):
             raise ConfigError(f"patch half-widths must be in [1, 50] px, got {self.patch_half_widths}")
         if self.edge_cap <= 0.0 or self.boundary_cap < 1:
             raise ConfigError(f"edge_cap must be positive and boundary_cap >= 1, got {self}")
+        if not (0.001 <= self.chord_slab <= 0.1) or not (0.001 <= self.column_radius <= 0.2):
+            raise ConfigError(f"chord_slab must be in [0.001, 0.1] m and column_radius in [0.001, 0.2] m, got {self}")
 
     @property
     def names(self) -> tuple[str, ...]:
-        return tuple(f"{n}_w{w}" for w in self.patch_half_widths for n in _PER_SCALE) + _PER_POINT
+        per_scale = tuple(f"{n}_w{w}" for w in self.patch_half_widths for n in _PER_SCALE)
+        return per_scale + _PER_POINT + (_SHAPE if self.shape else ())
+
+    @classmethod
+    def for_names(cls, names: tuple[str, ...] | list[str]) -> FeatureConfig:
+        """The configuration (default caps and lengths) whose ``names`` are ``names`` (a model file's), e.g. to
+        score with a model of another feature set. Raises ``ConfigError`` when no configuration gives them."""
+        names = tuple(names)
+        widths = tuple(int(n.rsplit("_w", 1)[1]) for n in names if n.startswith(f"{_PER_SCALE[0]}_w"))
+        try:
+            config = cls(patch_half_widths=widths, shape=_SHAPE[0] in names)
+        except (ConfigError, ValueError) as e:
+            raise ConfigError(f"no feature configuration gives the names {names}: {e}") from None
+        if config.names != names:
+            raise ConfigError(f"no feature configuration gives the names {names}")
+        return config
 
 
 FEATURE_NAMES = FeatureConfig().names
@@ -137,6 +177,63 @@ def _depth_image_features(depth: np.ndarray, u: np.ndarray, v: np.ndarray, cap: 
     return np.stack((np.minimum(grad, 1.0), np.maximum(edge, 0.0)), axis=1)
 
 
+def _bin_reduce(key: np.ndarray, values: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of ``values`` (S,) per bin ``key`` (S,) in [0, n_bins), each widened to the bin's two
+    neighbours; empty bins give (+inf, -inf). Shapes (n_bins,)."""
+    lo = np.full(n_bins + 2, np.inf)
+    hi = np.full(n_bins + 2, -np.inf)
+    np.minimum.at(lo, key + 1, values)
+    np.maximum.at(hi, key + 1, values)
+    lo3 = np.minimum(np.minimum(lo[:-2], lo[1:-1]), lo[2:])
+    hi3 = np.maximum(np.maximum(hi[:-2], hi[1:-1]), hi[2:])
+    return lo3, hi3
+
+
+def chords(xy_seg: np.ndarray, xy_query: np.ndarray, directions: np.ndarray, slab: float) -> np.ndarray:
+    """Extent [m] of a segment through each query point along each closing direction.
+
+    xy_seg: (S, 2) the segment's points (horizontal) [m]; xy_query: (M, 2) [m]; directions: (D, 2) unit;
+    slab: bin width [m]: the segment points whose coordinate across the direction falls in the query's bin or
+    its two neighbours count. Returns (M, D), 0 where no segment point shares the slab.
+    """
+    out = np.zeros((xy_query.shape[0], directions.shape[0]))
+    if xy_seg.shape[0] == 0 or xy_query.shape[0] == 0:
+        return out
+    for j, d in enumerate(directions):
+        perp = np.array([-d[1], d[0]])
+        along, across = xy_seg @ d, xy_seg @ perp
+        k0 = np.floor(across.min() / slab)
+        key = (np.floor(across / slab) - k0).astype(np.int64)
+        n_bins = int(key.max()) + 1
+        lo, hi = _bin_reduce(key, along, n_bins)
+        kq = (np.floor((xy_query @ perp) / slab) - k0).astype(np.int64)
+        inside = (kq >= 0) & (kq < n_bins)
+        kq = np.clip(kq, 0, n_bins - 1)
+        width = hi[kq] - lo[kq]
+        out[:, j] = np.where(inside & np.isfinite(width), width, 0.0)
+    return out
+
+
+def column_tops(xy_seg: np.ndarray, h_seg: np.ndarray, xy_query: np.ndarray, radius: float) -> np.ndarray:
+    """(M,) the highest ``h_seg`` (S,) among segment points within about ``radius`` [m] horizontally of each query
+    point (a grid of ``radius`` cells, the query's cell and its 8 neighbours); a query with none gets its own
+    cell's lowest neighbour height, 0 if the segment is empty."""
+    if xy_seg.shape[0] == 0:
+        return np.zeros(xy_query.shape[0])
+    origin = xy_seg.min(axis=0)
+    cell = np.floor((xy_seg - origin) / radius).astype(np.int64)
+    nx, ny = int(cell[:, 0].max()) + 1, int(cell[:, 1].max()) + 1
+    grid = np.full((nx + 2, ny + 2), -np.inf)
+    np.maximum.at(grid, (cell[:, 0] + 1, cell[:, 1] + 1), h_seg)
+    g = np.pad(grid, 1, constant_values=-np.inf)
+    top = np.max(np.stack([g[1 + a:nx + 3 + a, 1 + b:ny + 3 + b] for a in (-1, 0, 1) for b in (-1, 0, 1)]), axis=0)
+    cq = np.floor((xy_query - origin) / radius).astype(np.int64) + 1
+    cq[:, 0] = np.clip(cq[:, 0], 0, nx + 1)
+    cq[:, 1] = np.clip(cq[:, 1], 0, ny + 1)
+    t = top[cq[:, 0], cq[:, 1]]
+    return np.where(np.isfinite(t), t, 0.0)
+
+
 def grasp_point_features(
     cloud: Cloud,
     point_segment: np.ndarray,
@@ -180,6 +277,7 @@ def grasp_point_features(
         _, evecs2 = np.linalg.eigh(xy_seg.T @ xy_seg / len(seg_idx))
         proj = xy_seg @ evecs2
         ext = proj.max(axis=0) - proj.min(axis=0)  # (minor, major)
+        xy_all, h_all = xy_seg, heights[seg_idx]
         if query is not None:
             keep = query[seg_idx]
             if not np.any(keep):
@@ -247,6 +345,24 @@ def grasp_point_features(
             radial,
             radial / max(0.5 * ext[1], 1e-3),
         ]
+        if config.shape:
+            major, minor = evecs2[:, 1], evecs2[:, 0]
+            diag1, diag2 = (major + minor) / np.sqrt(2.0), (major - minor) / np.sqrt(2.0)
+            ch = chords(xy_all, p[:, :2], np.stack((major, minor, diag1, diag2)), config.chord_slab)
+            a_off, b_off = np.abs(p[:, :2] @ major), np.abs(p[:, :2] @ minor)
+            col_top = np.maximum(column_tops(xy_all, h_all, p[:, :2], config.column_radius), h)
+            cols += [
+                ch[:, 0],
+                ch[:, 1],
+                ch.min(axis=1),
+                ch.max(axis=1),
+                a_off,
+                b_off,
+                a_off / max(0.5 * ext[1], 1e-3),
+                b_off / max(0.5 * ext[0], 1e-3),
+                col_top,
+                col_top - h,
+            ]
         all_idx.append(np.asarray(idx, dtype=np.int64))
         all_rows.append(np.stack(cols, axis=1))
     if not all_idx:
