@@ -94,6 +94,24 @@ def test_single_end_to_end(single_result: dict) -> None:
     assert single_result["success_rate"] == pytest.approx(sum(held) / 2)
     for r in single_result["records"]:
         assert r["held"] or r["failure"]  # every failed trial names its stage
+    # the same trials once more at pad friction 0.5: their own records, rate and column
+    pad = single_result["records_pad"]
+    assert len(pad) == 2 and [r["tags"] for r in pad] == [r["tags"] for r in single_result["records"]]
+    assert single_result["success_rate_pad_0_5"] == pytest.approx(sum(bool(r["held"]) for r in pad) / 2)
+    assert all("success_rate_pad_0_5" in g for g in single_result["per_class"].values())
+    assert "held, pad friction 0.5" in single_result["markdown"]
+
+
+def test_single_runs_ten_instances_a_class_by_default() -> None:
+    from collections import Counter
+
+    from stairgrasp.clients.bench.common import BenchOptions
+    from stairgrasp.clients.bench.single import trials_for
+
+    trials = trials_for(BenchOptions(suite="single"))
+    counts = Counter(dict(t.tags)["class"] for t in trials)
+    assert len(trials) == 130 and set(counts.values()) == {10} and len(counts) == 13
+    assert all(t.scene.pad_friction is None for t in trials)  # the first pass: robot.xml's pad friction
 
 
 def test_single_same_seed_same_table_with_two_jobs(tmp_path: Path, single_result: dict) -> None:
