@@ -55,14 +55,18 @@ def summary(result: p.GraspResult, record: Path | None) -> str:
     lines = [f"request {result.request_id} on {result.robot} ({result.strategy.value})"]
     if "targets" in stages:
         t, d, a, h = (stages.get(k) for k in ("targets", "directions", "arm", "hand"))
-        lines.append(f"  search: {t.count_in} grasp points -> {d.count_out} IK solutions -> "
+        sd = stages.get("standoffs")
+        ik = f"{sd.count_in} palm poses (directions x standoffs) -> {sd.count_out} IK solutions" if sd else \
+            f"{d.count_out} IK solutions"
+        lines.append(f"  search: {t.count_in} grasp points -> {d.count_out} directions -> {ik} -> "
                      f"{a.count_out} collision-free arm configurations -> {h.count_out} candidates")
     if result.chosen is not None:
         c = result.chosen
         pos = ", ".join(f"{v:.3f}" for v in c.T_world_palm.position)
         rank = next((k for k, r in enumerate(result.ranking) if r.status == "chosen"), None)
         lines.append(f"  chosen: rank {rank + 1 if rank is not None else '?'} of {len(result.ranking)} shown, "
-                     f"P(good) = {c.score:.2f}, spread {c.spread}, opening {c.opening:.1f}, palm at ({pos}) m")
+                     f"P(good) = {c.score:.2f}, spread {c.spread}, opening {c.opening:.1f}, "
+                     f"standoff {1e3 * c.standoff:.0f} mm, palm at ({pos}) m")
         tried = sum(1 for r in result.ranking if r.status != "not_tried")
         lines.append(f"  planned: {result.outcome.planned} after {tried} tried; "
                      f"trajectory {result.trajectory.times[-1]:.1f} s" if result.trajectory else

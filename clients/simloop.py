@@ -15,7 +15,9 @@ all run it, without the services' network round trips but exactly as the service
 3. ``try_candidates(world, world_seed, grasps, order)``: each grasp (a candidate or a ``Grasp``) as a trial
    (``adapters/stair2/trials.py``: fast from the pre-grasp, or full) after ``world.reset`` to the same scene and
    seed, lazily in ``order``: a caller stops the trials by leaving its loop; ``stratified_order`` spreads the
-   first trials over the grasp points;
+   first trials over the grasp points. A candidate's trial is given its pre-grasp and approach as planning
+   computes them (``services/planning/approach.approach_chain`` from the candidate's close pose), so no trial
+   re-solves IK (the grasp contract, docs/architecture.md);
 4. ``wire_features``: the selection features of candidates as the selection service computes them from the wire.
 
 A trial's outcome depends only on the world's scene, the seed and the grasp, never on what ran before.
@@ -80,8 +82,10 @@ def candidates(view: WorldView, robot: Any, mode: str = "full", points: np.ndarr
     if points is None:
         gp = view.perception.grasp_points
         points, segment_ids = gp.points_world, np.asarray(gp.segment_ids)
+    labels = np.asarray(view.perception.point_segment, np.int32)  # the wire scene's labels
     return tuple(expand(np.asarray(points, np.float32).astype(np.float64), view.obstacle, robot.model,
-                        config=SearchConfig(mode=mode), segment_ids=segment_ids).candidates)
+                        config=SearchConfig(mode=mode), segment_ids=segment_ids,
+                        cloud=view.cloud.astype(np.float64), labels=labels).candidates)
 
 
 def world_candidates(world: Any, robot: Any, mode: str = "full") -> tuple[WorldView, tuple[Any, ...]]:
@@ -90,13 +94,21 @@ def world_candidates(world: Any, robot: Any, mode: str = "full") -> tuple[WorldV
     return view, candidates(view, robot, mode)
 
 
-def as_grasp(c: Any) -> Any:
-    """A search candidate (``q_arm``, ``spread``, ``opening``) as the trial's ``Grasp``; a ``Grasp`` as is."""
+def as_grasp(c: Any, model: Any = None) -> Any:
+    """A search candidate (``q_arm``, ``spread``, ``opening``) as the trial's ``Grasp``, with its pre-grasp and
+    approach waypoints from planning's approach chain (``approach_chain`` with the planning defaults; no rows
+    when it has none: the trial then fails at ``pregrasp``) on ``model`` (default ``stair2_robot().model``);
+    a ``Grasp`` as is."""
     from stairgrasp.adapters.stair2.trials import Grasp
+    from stairgrasp.services.planning import PlanningConfig, approach_chain
 
     if isinstance(c, Grasp):
         return c
-    return Grasp(np.asarray(c.q_arm), c.spread, float(c.opening))
+    model = stair2_robot().model if model is None else model
+    q_arm = np.asarray(c.q_arm, np.float64)
+    cfg = PlanningConfig()
+    chain = approach_chain(model, q_arm, cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
+    return Grasp(q_arm, c.spread, float(c.opening), approach=np.zeros((0, 7)) if chain is None else chain)
 
 
 def try_candidates(world: Any, world_seed: int, grasps: Sequence[Any], order: Iterable[int] | None = None, *,

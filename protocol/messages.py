@@ -32,6 +32,7 @@ MAX_PIXELS = 2048 * 2048  # depth pixels in one frame
 MAX_CANDIDATES = 20_000  # the seed's search space is at most 672 x 20 = 13 440 (seed 000 section 6.1)
 MAX_WAYPOINTS = 100_000
 MAX_JOINTS = 64
+MAX_STANDOFF = 0.5  # [m] palm site to grasp point along out; far beyond any hand's reach
 MAX_FEATURES = 256
 MAX_NAME = 128
 MAX_TEXT = 4096
@@ -199,18 +200,22 @@ class Funnel(WireModel):
 
 
 class Candidate(WireModel):
-    """One arm + hand grasp configuration."""
+    """One arm + hand grasp configuration; ``T_world_palm`` is the palm pose at which the hand closes, the palm
+    site ``standoff`` [m] back along -out from the grasp point (the grasp contract, docs/architecture.md)."""
 
     q: Annotated[np.ndarray, ArraySpec(("float64",), (None,), MAX_JOINTS)]  # arm then hand joints
     T_world_palm: Pose
     spread: Name
     opening: Annotated[float, Field(ge=0.0, le=1.0)]
+    standoff: Annotated[float, Field(ge=0.0, le=MAX_STANDOFF)]
     source_point: Annotated[int, Field(ge=-1)]  # index into the scene's grasp points; -1 = none
     score: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
 
 
 class Candidates(WireModel):
-    """A batch of candidates, columnar. Row i of each array belongs to candidate i."""
+    """A batch of candidates, columnar. Row i of each array belongs to candidate i. ``T_world_palm`` is the palm
+    pose at which the hand closes; ``standoff`` [m] the palm site's distance back along -out from the grasp
+    point (or the object's extent), in [0, MAX_STANDOFF] (the grasp contract, docs/architecture.md)."""
 
     robot: Name
     joint_names: Annotated[list[Name], Field(max_length=MAX_JOINTS)]
@@ -219,6 +224,7 @@ class Candidates(WireModel):
     T_world_palm: Annotated[np.ndarray, ArraySpec(("float64",), (None, 4, 4), MAX_CANDIDATES * 16)]
     spread: Annotated[np.ndarray, ArraySpec(("uint8",), (None,), MAX_CANDIDATES)]
     opening: Annotated[np.ndarray, ArraySpec(("float32",), (None,), MAX_CANDIDATES)]
+    standoff: Annotated[np.ndarray, ArraySpec(("float32",), (None,), MAX_CANDIDATES)]
     source_point: Annotated[np.ndarray, ArraySpec(("int32",), (None,), MAX_CANDIDATES)]
     funnel: Funnel = Funnel()
 
@@ -227,13 +233,15 @@ class Candidates(WireModel):
         n = self.q.shape[0]
         if self.q.shape[1] != len(self.joint_names):
             raise ValueError("q has a column per joint name")
-        for name in ("T_world_palm", "spread", "opening", "source_point"):
+        for name in ("T_world_palm", "spread", "opening", "standoff", "source_point"):
             if getattr(self, name).shape[0] != n:
                 raise ValueError(f"{name} must have one row per candidate ({n})")
         if n and int(self.spread.max()) >= len(self.spreads):
             raise ValueError("spread index out of range of spreads")
         if n and ((self.opening < 0) | (self.opening > 1)).any():
             raise ValueError("opening must lie in [0, 1]")
+        if n and not ((self.standoff >= 0) & (self.standoff <= MAX_STANDOFF)).all():
+            raise ValueError(f"standoff must lie in [0, {MAX_STANDOFF}] m")
         return self
 
     def __len__(self) -> int:
@@ -487,10 +495,21 @@ class ResetRequest(WireModel):
 
 
 class ExecuteRequest(WireModel):
+    """Execute a planned grasp: follow ``trajectory`` to the pre-grasp at ``approach_at``, then the approach
+    waypoints up to ``close_at`` as a guarded move (stopping at the first palm or knuckle contact), close the
+    hand there, lift and hold. The adapter solves no IK: the waypoints are the planner's."""
+
     trajectory: Trajectory
-    close_at: Annotated[int, Field(ge=0)]  # waypoint index at which the hand closes
+    approach_at: Annotated[int, Field(ge=0)]  # waypoint index of the pre-grasp, where the guarded approach starts
+    close_at: Annotated[int, Field(ge=0)]  # waypoint index at which the hand closes (the candidate's pose)
     spread: Name
     opening: Annotated[float, Field(ge=0.0, le=1.0)]
+
+    @model_validator(mode="after")
+    def _order(self) -> "ExecuteRequest":
+        if self.approach_at > self.close_at:
+            raise ValueError("approach_at must not come after close_at")
+        return self
 
 
 class ExecutionReport(WireModel):
@@ -564,6 +583,13 @@ class PlanRequest(WireModel):
 class Plan(WireModel):
     chosen: Annotated[int, Field(ge=0)]  # index into the candidates
     trajectory: Trajectory
-    close_at: Annotated[int, Field(ge=0)]
+    approach_at: Annotated[int, Field(ge=0)]  # waypoint index of the pre-grasp (the approach's start)
+    close_at: Annotated[int, Field(ge=0)]  # waypoint index of the close pose (the approach's end)
     tried: Annotated[list[RankedCandidate], Field(max_length=MAX_CANDIDATES)]
     ms: NonNegative
+
+    @model_validator(mode="after")
+    def _order(self) -> "Plan":
+        if self.approach_at > self.close_at:
+            raise ValueError("approach_at must not come after close_at")
+        return self

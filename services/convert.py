@@ -57,8 +57,10 @@ def frame_to_wire(depth: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, 
 
 
 def funnel_to_wire(f: Funnel, n_spreads: int, ms_occupancy: float = 0.0) -> p.Funnel:
-    """The wire funnel (stages targets, directions, arm, hand, kept) of search's counts; ``ms_occupancy`` [ms]
-    is the time spent building the scene's octree, counted in the first and the last stage."""
+    """The wire funnel (stages targets, directions, standoffs, arm, hand, kept) of search's counts;
+    ``standoffs`` counts palm poses (in-cone directions x the standoff grid) in and those IK reached out;
+    ``ms_occupancy`` [ms] is the time spent building the scene's octree, counted in the first and the last
+    stage."""
     arm_ok = f.arm_configs - f.out_of_limits - f.arm_in_collision
     targets_ok = f.targets - f.outside_workspace - f.other_segment
     stages = [
@@ -66,14 +68,16 @@ def funnel_to_wire(f: Funnel, n_spreads: int, ms_occupancy: float = 0.0) -> p.Fu
                       reasons={"outside_workspace": f.outside_workspace, "other_segment": f.other_segment},
                       ms=ms_occupancy),
         p.FunnelStage(name="directions", count_in=f.directions,
-                      count_out=max(0, f.directions - f.outside_approach_cone - f.ik_failed),
-                      reasons={"outside_approach_cone": f.outside_approach_cone, "ik_failed": f.ik_failed},
-                      ms=f.ms_ik),
+                      count_out=max(0, f.directions - f.outside_approach_cone),
+                      reasons={"outside_approach_cone": f.outside_approach_cone}),
+        p.FunnelStage(name="standoffs", count_in=f.standoffs, count_out=max(0, f.standoffs - f.ik_failed),
+                      reasons={"ik_failed": f.ik_failed}, ms=f.ms_ik),
         p.FunnelStage(name="arm", count_in=f.arm_configs, count_out=max(0, arm_ok),
                       reasons={"out_of_limits": f.out_of_limits, "arm_in_collision": f.arm_in_collision},
                       ms=f.ms_arm_collision),
         p.FunnelStage(name="hand", count_in=max(0, arm_ok) * n_spreads, count_out=f.kept,
-                      reasons={"no_free_opening": f.no_free_opening}, ms=f.ms_hand_collision),
+                      reasons={"too_wide": f.too_wide, "no_free_opening": f.no_free_opening},
+                      ms=f.ms_hand_collision),
         p.FunnelStage(name="kept", count_in=f.kept, count_out=f.kept, ms=f.ms_total + ms_occupancy),
     ]
     return p.Funnel(stages=stages)
@@ -90,6 +94,7 @@ def candidates_to_wire(robot: str, model: "RobotModel", candidates: Sequence[Can
     return p.Candidates(robot=robot, joint_names=joint_names, spreads=spreads, q=q, T_world_palm=T,
                         spread=np.array([spreads.index(c.spread) for c in candidates], np.uint8).reshape(n),
                         opening=np.array([c.opening for c in candidates], np.float32).reshape(n),
+                        standoff=np.array([c.standoff for c in candidates], np.float32).reshape(n),
                         source_point=np.array([c.point_index for c in candidates], np.int32).reshape(n),
                         funnel=funnel)
 
@@ -104,7 +109,8 @@ def candidates_from_wire(c: p.Candidates, n_arm: int, order: Sequence[int] | np.
         q = np.asarray(c.q[i], np.float64)
         out.append(Candidate(q_arm=q[:n_arm].copy(), q_hand=q[n_arm:].copy(),
                              T_world_palm=np.array(c.T_world_palm[i], np.float64), spread=c.spreads[int(c.spread[i])],
-                             opening=float(c.opening[i]), point_index=int(c.source_point[i])))
+                             opening=float(c.opening[i]), point_index=int(c.source_point[i]),
+                             standoff=float(c.standoff[i])))
     return out
 
 
@@ -112,4 +118,5 @@ def candidate_at(c: p.Candidates, i: int, score: float) -> p.Candidate:
     """Row ``i`` of a wire batch as one wire ``Candidate``, with its score clipped into [0, 1]."""
     return p.Candidate(q=np.asarray(c.q[i]), T_world_palm=matrix_to_pose(c.T_world_palm[i]),
                        spread=c.spreads[int(c.spread[i])], opening=float(c.opening[i]),
-                       source_point=int(c.source_point[i]), score=min(1.0, max(0.0, score)))
+                       standoff=float(c.standoff[i]), source_point=int(c.source_point[i]),
+                       score=min(1.0, max(0.0, score)))

@@ -35,6 +35,7 @@ def candidates(rng: np.random.Generator, n: int) -> p.Candidates:
                         q=rng.uniform(-1, 1, (n, 3)), T_world_palm=T,
                         spread=rng.integers(0, 2, n).astype(np.uint8),
                         opening=rng.uniform(0, 1, n).astype(np.float32),
+                        standoff=rng.uniform(0, 0.06, n).astype(np.float32),
                         source_point=rng.integers(0, 20, n).astype(np.int32),
                         funnel=funnel())
 
@@ -65,7 +66,7 @@ def state(rng: np.random.Generator) -> p.RobotState:
 
 def candidate(rng: np.random.Generator) -> p.Candidate:
     return p.Candidate(q=rng.uniform(-1, 1, 3), T_world_palm=pose(rng), spread="power",
-                       opening=float(rng.uniform(0, 1)), source_point=3, score=0.7)
+                       opening=float(rng.uniform(0, 1)), standoff=0.039, source_point=3, score=0.7)
 
 
 def all_examples(seed: int, n: int) -> dict[str, p.WireModel]:
@@ -107,7 +108,8 @@ def all_examples(seed: int, n: int) -> dict[str, p.WireModel]:
         "Capture": p.Capture(frame=frame(rng, 3, 4), state=state(rng)),
         "DescribeRequest": p.DescribeRequest(),
         "ResetRequest": p.ResetRequest(scene="table_box", seed=seed),
-        "ExecuteRequest": p.ExecuteRequest(trajectory=trajectory(rng, n), close_at=0, spread="power", opening=0.3),
+        "ExecuteRequest": p.ExecuteRequest(trajectory=trajectory(rng, n), approach_at=0, close_at=0, spread="power",
+                                           opening=0.3),
         "ExecutionReport": p.ExecutionReport(executed=True, lifted=True, held=True, message=""),
         "PerceiveRequest": p.PerceiveRequest(frame=frame(rng, 2, 3), workspace=p.Box(lo=(0, 0, 0), hi=(1, 1, 1))),
         "ExpandRequest": p.ExpandRequest(scene=sc, robot="stair2", mode="full"),
@@ -116,7 +118,7 @@ def all_examples(seed: int, n: int) -> dict[str, p.WireModel]:
         "ProposeRequest": p.ProposeRequest(scene=sc, robot="stair2", strategy="orthogonal", seed=seed),
         "PlanRequest": p.PlanRequest(robot="stair2", cloud=cloud(rng, n), start=state(rng), candidates=c,
                                      order=np.arange(n, dtype=np.int32), time_budget_s=2.0),
-        "Plan": p.Plan(chosen=0, trajectory=trajectory(rng, n), close_at=0,
+        "Plan": p.Plan(chosen=0, trajectory=trajectory(rng, n), approach_at=0, close_at=0,
                        tried=[p.RankedCandidate(index=0, score=0.5, status="chosen")], ms=12.0),
         "CancelRequest": p.CancelRequest(request_id="r1"),
         "Ack": p.Ack(ok=True, message=""),

@@ -28,7 +28,7 @@ from stairgrasp.services.planning import (
     time_parameterise,
 )
 from stairgrasp.services.robot_model import RobotModel, solve_ik
-from stairgrasp.services.robot_model.candidate import Candidate, hand_standoff
+from stairgrasp.services.robot_model.candidate import CONTACT_MARGIN, Candidate
 
 ROBOT = get_robot("stair2")
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -103,7 +103,7 @@ def dense_recheck(model: RobotModel, plan: PlanResult, scene: PlanningScene, cfg
     """Every sample and 1 cm-spaced states between samples, checked with the RobotModel itself (not the
     planner's checker), under the documented rules; returns the (sample, segment) that collide."""
     ck = CollisionChecker(model)  # only for its distance metric, interpolation and finger reach
-    standoff = hand_standoff(model.hand_front_extent())
+    standoff = CONTACT_MARGIN  # the hand checks' back-off at and near the close pose
     n = model.n_arm
     cand = plan.candidate
     p_grasp, out = cand.T_world_palm[:3, 3], cand.T_world_palm[:3, 2]

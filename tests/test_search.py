@@ -129,23 +129,23 @@ def test_kept_candidates_are_at_their_points_feasible_and_minimally_open(arm7, l
         q = arm7.q_full(c.q_arm, c.q_hand)
         T = arm7.fk(q, "palm")
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
-        assert np.linalg.norm(T[:3, 3] - p) <= 1e-3
+        # the close pose: the palm site the candidate's standoff back along -out from its grasp point
+        assert any(abs(c.standoff - s) < 1e-9 for s in SearchConfig().standoffs(arm7.hand_front_extent()))
+        assert np.linalg.norm(T[:3, 3] + c.standoff * T[:3, 2] - p) <= 1e-3
         assert np.degrees(off_grid(T[:3, 2], p, p_base)) <= 1.0  # one of the commanded directions
         assert arm7.within_limits(q)
-        assert not arm7.in_collision(q, lone_box, standoff=result.hand_standoff)
+        assert not arm7.in_collision(q, lone_box, standoff=result.contact_margin)
         np.testing.assert_allclose(c.q_hand, hand.joint_values(c.spread, c.opening))
-        if c.opening < 1.0:  # the next more-closed opening is in collision: the opening is the smallest
-            tighter = arm7.q_full(c.q_arm, hand.joint_values(c.spread, round(c.opening + 0.1, 10)))
-            assert arm7.hand_in_collision(tighter, lone_box, standoff=result.hand_standoff)
     per_point = np.bincount([c.point_index for c in result.candidates], minlength=3)
-    assert per_point.max() <= 7 * 4 * 12 * 2
+    assert per_point.max() <= 7 * 4 * 3 * 12 * 2
 
 
 def test_funnel_accounts_for_every_combination(full_on_lone_box) -> None:
     f = full_on_lone_box.funnel
     assert f.targets == 3 and f.directions == 3 * 28
-    assert f.arm_configs == 12 * (f.directions - f.outside_approach_cone - f.ik_failed)
-    assert f.kept + f.no_free_opening == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
+    assert f.standoffs == 3 * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
+    assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
+    assert f.kept + f.no_free_opening + f.too_wide == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
     assert f.kept == len(full_on_lone_box.candidates)
     assert f.no_free_opening > 0  # the box does block openings
     assert f.ms_total >= f.ms_ik + f.ms_hand_collision
@@ -165,7 +165,7 @@ def test_out_of_reach_point_yields_nothing_and_counts_ik_failures(arm7, lone_box
     for mode in ("naive", "full"):
         r = expand(far, lone_box, arm7, config=SearchConfig(mode=mode))
         assert r.candidates == ()
-        assert r.funnel.ik_failed == r.funnel.directions > 0
+        assert r.funnel.ik_failed == r.funnel.standoffs == 3 * r.funnel.directions > 0
 
 
 def test_naive_roll_full_counts_grow(arm7) -> None:
@@ -175,8 +175,9 @@ def test_naive_roll_full_counts_grow(arm7) -> None:
     counts = {m: len(expand(points, obstacle, arm7, config=SearchConfig(mode=m)).candidates)
               for m in ("naive", "roll", "full")}
     n_spreads = len(arm7.hand.spread_names)
-    assert 1 <= counts["naive"] <= 4 * n_spreads  # one arm configuration per point, each spread
-    assert counts["naive"] <= counts["roll"] <= 12 * 4 * n_spreads
+    n_standoffs = len(SearchConfig().standoff_gaps)
+    assert 1 <= counts["naive"] <= 4 * n_standoffs * n_spreads  # one arm configuration per point and standoff
+    assert counts["naive"] <= counts["roll"] <= 12 * 4 * n_standoffs * n_spreads
     assert counts["roll"] <= counts["full"]
 
 
@@ -205,8 +206,9 @@ def test_five_joint_arm_search_works(lone_box) -> None:
     assert r.candidates, r.funnel
     for c in r.candidates:
         q = arm5.q_full(c.q_arm, c.q_hand)
-        assert np.linalg.norm(arm5.fk(q, "palm")[:3, 3] - top_points(2, seed=4)[c.point_index]) <= 1e-3
-        assert arm5.within_limits(q) and not arm5.in_collision(q, lone_box, standoff=r.hand_standoff)
+        T = arm5.fk(q, "palm")
+        assert np.linalg.norm(T[:3, 3] + c.standoff * T[:3, 2] - top_points(2, seed=4)[c.point_index]) <= 1e-3
+        assert arm5.within_limits(q) and not arm5.in_collision(q, lone_box, standoff=r.contact_margin)
 
 
 def test_bad_requests_are_refused(arm7, lone_box) -> None:
@@ -214,8 +216,10 @@ def test_bad_requests_are_refused(arm7, lone_box) -> None:
         expand(np.zeros((3, 2)), lone_box, arm7)
     with pytest.raises(SearchError, match="step_deg"):
         SearchConfig(step_deg=float("inf"))
-    with pytest.raises(SearchError, match="surface_margin"):
-        SearchConfig(surface_margin=-0.01)
+    with pytest.raises(SearchError, match="contact_margin"):
+        SearchConfig(contact_margin=-0.01)
+    with pytest.raises(SearchError, match="standoff_gaps"):
+        SearchConfig(standoff_gaps=())
 
 
 @pytest.fixture(scope="module")
@@ -247,18 +251,18 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
     assert {k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} == {
         k: v for k, v in without_grid.funnel.as_dict().items() if not k.startswith("ms_")}
     assert r.candidates, r.funnel
-    assert r.hand_standoff == pytest.approx(wam.hand_front_extent() + SearchConfig().surface_margin)
+    assert r.contact_margin == pytest.approx(SearchConfig().contact_margin)
     p_base = wam.T_world_base[:3, 3]
     tol_p = 1e-6 if closed_form else 1e-3
     for c in r.candidates:
         q = wam.q_full(c.q_arm, c.q_hand)
         T = wam.fk(q, "palm")
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
-        assert np.linalg.norm(T[:3, 3] - points[c.point_index]) <= tol_p
+        assert np.linalg.norm(T[:3, 3] + c.standoff * T[:3, 2] - points[c.point_index]) <= tol_p
         assert off_grid(T[:3, 2], points[c.point_index], p_base) <= (1e-6 if closed_form else np.radians(1.0))
-        assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.hand_standoff)
+        assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.contact_margin)
     f = r.funnel
-    assert f.arm_configs == 12 * (f.directions - f.ik_failed)
+    assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
     assert f.kept + f.no_free_opening == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
 
 
@@ -284,7 +288,7 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene) -> None
     q_arms = np.array(q_arms)
     T = np.array([wam.fk_arm(x) for x in q_arms])
     table = HandTable(wam, hand.spread_names, hand.opening_steps)
-    standoff = SearchConfig().hand_standoff(wam.hand_front_extent())
+    standoff = 0.04  # palms on the surface backed off 4 cm: a mix of free and blocked openings
     found = free_openings(wam, obstacle, VoxelGrid.from_obstacle(obstacle), ShapeTable(wam.hand_geometries(), 0.01),
                            q_arms, T, hand.spread_names, hand.opening_steps, table, standoff)
     for n, (x, T_palm) in enumerate(zip(q_arms, T)):
@@ -312,7 +316,8 @@ def test_roll_that_moves_the_palm_is_re_solved_with_the_roll_locked() -> None:
     assert rolls <= {round(float(x), 6) for x in cfg.rolls} and len(rolls) >= 3
     for c in r.candidates:
         T = offset.fk(offset.q_full(c.q_arm, c.q_hand), "palm")
-        assert np.linalg.norm(T[:3, 3] - point[0]) <= 1e-3 and T[2, 2] <= -np.cos(np.radians(1.0))
+        assert np.linalg.norm(T[:3, 3] + c.standoff * T[:3, 2] - point[0]) <= 1e-3
+        assert T[2, 2] <= -np.cos(np.radians(1.0))
 
 
 def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_scene) -> None:
@@ -336,7 +341,7 @@ def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_sce
         r = expand(points, room, wam, config=SearchConfig(grid_min_configs=limit))
         keys.append(candidate_keys(r.candidates))
         for c in r.candidates[::7]:
-            assert not wam.in_collision(wam.q_full(c.q_arm, c.q_hand), room, standoff=r.hand_standoff)
+            assert not wam.in_collision(wam.q_full(c.q_arm, c.q_hand), room, standoff=r.contact_margin)
     assert keys[0] == keys[1] and keys[0]
 
 
@@ -482,17 +487,19 @@ def test_proposals_go_through_the_search_funnel(wam, wam_box, strategy: str) -> 
     assert proposal.poses.shape == (len(proposal.targets), 4, 4) and r.funnel.targets == len(proposal.targets)
     assert r.funnel.kept == len(r.candidates)
     index = [c.point_index for c in r.candidates]
-    assert index == sorted(index) and len(set(zip(index, (c.spread for c in r.candidates)))) == len(index)
+    # at most one candidate per pose, standoff and spread
+    keys = set(zip(index, (round(c.standoff, 9) for c in r.candidates), (c.spread for c in r.candidates)))
+    assert index == sorted(index) and len(keys) == len(index)
     hand = wam.hand
     for c in r.candidates:
         q = wam.q_full(c.q_arm, c.q_hand)
         T = wam.fk(q, "palm")
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)
         target = proposal.targets[c.point_index].T_world_palm
-        assert np.linalg.norm(T[:3, 3] - target[:3, 3]) <= 1e-3
+        assert np.linalg.norm(T[:3, 3] + c.standoff * T[:3, 2] - target[:3, 3]) <= 1e-3
         assert T[:3, 2] @ target[:3, 2] >= np.cos(np.radians(1.0))
         assert abs(T[:3, 0] @ target[:3, 0]) >= np.cos(np.radians(2.0))  # closing axis either way round
-        assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.hand_standoff)
+        assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.contact_margin)
         np.testing.assert_allclose(c.q_hand, hand.joint_values(c.spread, c.opening))
     again = propose(box, obstacle, wam, strategy, seed=2)
     assert candidate_keys(again.result.candidates) == candidate_keys(r.candidates)

@@ -96,30 +96,38 @@ class SimAdapter:
         return p.Ack(ok=True, message=f"scene {scene.name}: {len(poses)} objects")
 
     def execute(self, request: p.ExecuteRequest, ctx: CallContext) -> p.ExecutionReport:
+        """Drive the planner's trajectory: transit to the pre-grasp (``approach_at``), then its approach
+        waypoints to the close pose (``close_at``) as a guarded move, close, lift, hold, shake. Only the
+        waypoints given are driven: no IK is solved here (the grasp contract, docs/architecture.md)."""
         traj = request.trajectory
         names = list(traj.joint_names)
         arm = list(self.entry.arm_joints)
         if names[: self.n_arm] != arm:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"trajectory joints must start with {arm}, got "
                                   f"{names[: self.n_arm]}", stage="execute")
-        if not 0 <= request.close_at < traj.times.shape[0]:
-            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, "close_at is not a waypoint index", stage="execute")
-        q = np.asarray(traj.positions[: request.close_at + 1, : self.n_arm])
-        t = np.asarray(traj.times[: request.close_at + 1]) - float(traj.times[0])
+        if not 0 <= request.approach_at <= request.close_at < traj.times.shape[0]:
+            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, "approach_at and close_at must be waypoint indices "
+                                  "with approach_at <= close_at", stage="execute")
+        a, c = request.approach_at, request.close_at
+        q = np.asarray(traj.positions[: c + 1, : self.n_arm])
+        t = np.asarray(traj.times[: a + 1]) - float(traj.times[0])
         try:
-            grasp = Grasp(q_arm=q[-1], spread=request.spread, opening=request.opening)
-            path = JointTrajectory(times=t, q=q) if t.size >= 2 else None
+            grasp = Grasp(q_arm=q[c], spread=request.spread, opening=request.opening, approach=q[a:c + 1])
+            path = JointTrajectory(times=t, q=q[: a + 1]) if t.size >= 2 else None
             with self.lock:
                 start = self.world.q_arm()
                 if np.abs(start - q[0]).max() > 0.05:
                     raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, "the trajectory does not start at the robot's "
                                           f"state (off by {np.abs(start - q[0]).max():.3f} rad)", stage="execute")
-                result = run_trial(self.world, grasp, self.trial, fast=False, trajectory=path)
+                result = run_trial(self.world, grasp, self.trial, fast=path is None, trajectory=path)
         except TrialError as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"cannot execute: {e}", stage="execute") from None
         if result.palm_path.shape[0]:
             ctx.log.points("world/executed_palm_path", result.palm_path[:, 1:], radii=0.003)
         message = "held" if result.held else f"failed at {result.failure}"
+        if result.approach_contact is not None:
+            message = (f"approach stopped {1e3 * result.approach_shortfall:.0f} mm short at "
+                       f"{result.approach_contact}; {message}")
         return p.ExecutionReport(executed=result.failure not in ("pregrasp", "trajectory"), lifted=bool(result.lifted),
                                  held=bool(result.held), message=message)
 

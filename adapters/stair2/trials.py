@@ -6,9 +6,13 @@ out of the hand"):
 
 1. reach the pre-grasp: in the full mode, follow a joint trajectory (waypoints and times, from the planner)
    with the arm's position servos (robot.xml: PD with the WAM's effort limits); in the fast mode place the
-   arm there kinematically. The pre-grasp is the grasp's palm pose moved ``approach_distance`` (10 cm) back
-   along out. The hand is preshaped to the grasp's spread and opening (``BARRETT_HAND.joint_values``).
-2. approach: the palm moves straight along out to the grasp pose;
+   arm there kinematically. The pre-grasp is the first of the grasp's approach waypoints (``Grasp.approach``:
+   the planner's approach chain, the close pose moved back along -out); the trial solves no IK for it. The
+   hand is preshaped to the grasp's spread and opening (``BARRETT_HAND.joint_values``).
+2. approach, a guarded move (docs/architecture.md "The grasp contract"): the servos follow the approach
+   waypoints to the close pose (``Grasp.q_arm``, the candidate's checked pose), the palm at
+   ``approach_speed``, and stop at the first contact of the palm or a knuckle with anything; the trial
+   reports where the palm was when the hand closed (``TrialResult.T_world_palm_close``) and what stopped it;
 3. close: ``HandController`` closes the fingers with their torque limits and TorqueSwitch breakaway;
 4. lift: the palm moves straight up 15 cm; hold 2 s (fast mode: ``fast_hold_s``) -> ``lifted``;
 5. shake: the wrist rolls +-0.3 rad about out while the palm sways +-3 cm sideways at 2 Hz for 1 s, then a
@@ -17,10 +21,12 @@ out of the hand"):
 An object counts as lifted/held when a hand geom touches it, the table does not, and its lowest point is at
 least ``min_clearance`` (5 cm) above the table top. In clutter any one object held counts (seed 000 6.4).
 
-Straight-line palm motions are resolved-rate control on a kinematic reference: each control tick a damped
+The lift and shake are resolved-rate control on a kinematic reference: each control tick a damped
 least-squares step (MuJoCo's site Jacobian) moves the reference joint vector towards the moving palm target,
-with a null-space pull towards the grasp configuration, clipped to the joint limits; the servos track the
-reference. The arm configuration at the grasp is an input: the trial does not care how it was found.
+with a null-space pull towards the current configuration, clipped to the joint limits; the servos track the
+reference. The arm configuration at the grasp and the approach are inputs: the trial does not care how they
+were found. (A ``Grasp`` given without an approach -- hand-written tests, the trials micro-benchmark -- gets
+one solved here by DLS from the grasp back along -out; the planned path never takes that branch.)
 """
 
 from __future__ import annotations
@@ -104,17 +110,21 @@ class TrialConfig:
 
 @dataclass(frozen=True)
 class Grasp:
-    """What to execute: the arm at the grasp, and the hand's preshape.
+    """What to execute: the arm at the grasp, the approach to it, and the hand's preshape.
 
     Attributes:
-        q_arm: (7,) arm joints j1..j7 at the grasp [rad].
+        q_arm: (7,) arm joints j1..j7 at the close pose [rad] (the candidate's).
         spread: a ``BARRETT_HAND`` spread name (``power``, ``balanced``).
         opening: the preshape, 0 = open .. 1 = closed.
+        approach: (K, 7) arm waypoints [rad] from the pre-grasp (row 0) to the close pose (row K-1 = q_arm):
+            the planner's approach chain; K = 0 means the planner found none (the trial then fails at
+            ``pregrasp`` without simulating); None: the trial solves one itself (not for planned grasps).
     """
 
     q_arm: np.ndarray
     spread: str = "power"
     opening: float = 0.0
+    approach: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         q = np.array(self.q_arm, dtype=np.float64)
@@ -122,6 +132,14 @@ class Grasp:
             raise TrialError(f"q_arm must be 7 finite joint angles [rad], got shape {q.shape}")
         q.flags.writeable = False
         object.__setattr__(self, "q_arm", q)
+        if self.approach is not None:
+            a = np.array(self.approach, dtype=np.float64).reshape(-1, 7)
+            if not np.all(np.isfinite(a)):
+                raise TrialError("approach waypoints must be finite")
+            if len(a) and np.abs(a[-1] - q).max() > 1e-6:
+                raise TrialError("the approach must end at the grasp's q_arm (the close pose)")
+            a.flags.writeable = False
+            object.__setattr__(self, "approach", a)
         try:
             BARRETT_HAND.joint_values(self.spread, self.opening)
         except ValueError as e:
@@ -185,6 +203,11 @@ class TrialResult:
         mode: ``fast`` or ``full``; sim_time: simulated seconds the trial took.
         palm_path: (N, 4) rows (t [s] from the trial's start, palm x, y, z in the world [m]), the measured
             palm at every control tick from the pre-grasp on (for recording and review).
+        T_world_palm_close: (4, 4) the measured palm pose when the hand began to close (nan before).
+        approach_contact: the geom whose contact with the palm or a knuckle stopped the guarded approach
+            (None when the approach reached the close pose untouched).
+        approach_shortfall: how far the palm stopped from the close pose when the hand began to close [m]
+            (nan when the approach was not run).
     """
 
     lifted: bool
@@ -197,6 +220,9 @@ class TrialResult:
     mode: str
     sim_time: float
     palm_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    T_world_palm_close: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan))
+    approach_contact: str | None = None
+    approach_shortfall: float = math.nan
 
 
 def _rot_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -298,6 +324,9 @@ class _Trial:
         self.path: list[tuple[float, float, float, float]] = []
         self.recording = False
         self._obj_of_geom = world.object_of_geom
+        names = [mujoco.mj_id2name(self.m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(self.m.ngeom)]
+        self._palm_side = self._hand_mask & np.array([("palm" in n or "knuckle" in n) for n in names], dtype=bool)
+        self._geom_names = names
 
     def record(self) -> None:
         if self.recording:
@@ -324,6 +353,30 @@ class _Trial:
             self.q_ref = np.clip(traj.sample((k + self.cfg.control_every) * self.dt), self.kin.lo, self.kin.hi)
             self.physics(self.cfg.control_every)
             k += self.cfg.control_every
+
+    def palm_side_contact(self) -> str | None:
+        """The name of a geom (not of the hand) that the palm or a knuckle touches now, else None."""
+        for c in self.d.contact[: self.d.ncon]:
+            a, b = int(c.geom1), int(c.geom2)
+            for mine, other in ((a, b), (b, a)):
+                if self._palm_side[mine] and not self._hand_mask[other]:
+                    return self._geom_names[other] or f"geom {other}"
+        return None
+
+    def guarded(self, traj: JointTrajectory) -> str | None:
+        """Follow ``traj`` with the servos, stopping at the first palm or knuckle contact: the reference is
+        then held where the arm is. Returns the name of the geom touched, or None when the end was reached."""
+        steps = int(math.ceil(float(traj.times[-1]) / self.dt))
+        k = 0
+        while k < steps:
+            self.q_ref = np.clip(traj.sample((k + self.cfg.control_every) * self.dt), self.kin.lo, self.kin.hi)
+            self.physics(self.cfg.control_every)
+            k += self.cfg.control_every
+            touched = self.palm_side_contact()
+            if touched is not None:
+                self.q_ref = self.w.q_arm()
+                return touched
+        return None
 
     def move_palm(self, target_at: Callable[[float], np.ndarray], duration: float, q_posture: np.ndarray | None) -> None:
         """Track a moving palm target T(s), s = time / duration in [0, 1], with resolved-rate ticks."""
@@ -370,6 +423,35 @@ def _smooth(s: float) -> float:
     return s * s * (3.0 - 2.0 * s)
 
 
+def _timed(kin: ArmKinematics, waypoints: np.ndarray, palm_speed: float) -> JointTrajectory:
+    """Arm waypoints (K, 7) [rad] timed so that the palm moves at ``palm_speed`` [m/s] between them (at least
+    10 ms a step, and no joint faster than 0.5 rad/s), started and ended smoothly."""
+    P = np.array([kin.palm_pose(q)[:3, 3] for q in waypoints])
+    d = np.linalg.norm(np.diff(P, axis=0), axis=1) / palm_speed
+    j = np.abs(np.diff(waypoints, axis=0)).max(axis=1) / 0.5
+    dt = np.maximum(np.maximum(d, j), 0.01)
+    t = np.concatenate(([0.0], np.cumsum(dt)))
+    return JointTrajectory(times=t, q=waypoints)
+
+
+def _solve_approach(kin: ArmKinematics, q_grasp: np.ndarray, T_grasp: np.ndarray,
+                    distance: float) -> tuple[np.ndarray, bool]:
+    """For a grasp given without its approach: waypoints (K, 7) from the pre-grasp (the close pose moved
+    ``distance`` back along -out) to q_grasp, solved here by DLS node by node (2.5 cm apart) from the grasp
+    outwards; and whether every node converged. Planned grasps carry their own approach instead."""
+    out = T_grasp[:3, 2]
+    n = max(1, int(math.ceil(distance / 0.025 - 1e-9)))
+    nodes, ok = [q_grasp], True
+    for i in range(1, n + 1):
+        # 2 mm / 2 mrad: the DLS stalls at a joint limit a millimetre short of 1e-4, harmlessly for a pose
+        # short of the object that the approach then corrects
+        q, conv = kin.solve(nodes[-1], _shifted(T_grasp, -distance * i / n * out), q_posture=q_grasp, tol=2e-3,
+                            max_iter=300)
+        ok = ok and conv
+        nodes.append(q)
+    return np.stack(nodes[::-1]), ok
+
+
 def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig(), fast: bool = True,
               trajectory: JointTrajectory | None = None) -> TrialResult:
     """Execute one grasp in ``world`` from its current state and judge it.
@@ -395,11 +477,13 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
     if np.any(q_grasp < kin.lo - 1e-9) or np.any(q_grasp > kin.hi + 1e-9):
         raise TrialError(f"grasp q_arm {np.round(q_grasp, 3).tolist()} is outside the joint limits")
     T_grasp = kin.palm_pose(q_grasp)
-    out = T_grasp[:3, 2]
-    T_pre = _shifted(T_grasp, -cfg.approach_distance * out)
-    # 2 mm / 2 mrad: the DLS stalls at a joint limit a millimetre short of 1e-4, harmlessly for a pose
-    # 10 cm short of the object that the straight approach then corrects
-    q_pre, ok = kin.solve(q_grasp, T_pre, q_posture=q_grasp, tol=2e-3, max_iter=300)
+    if grasp.approach is not None:  # the planner's pre-grasp and approach: no IK here
+        approach = grasp.approach
+        ok = len(approach) >= 1 and bool(np.all(approach >= kin.lo - 1e-9) and np.all(approach <= kin.hi + 1e-9))
+        q_pre = approach[0] if len(approach) else q_grasp
+    else:
+        approach, ok = _solve_approach(kin, q_grasp, T_grasp, cfg.approach_distance)
+        q_pre = approach[0]
     mode = "fast" if fast else "full"
 
     def result(lifted: bool, held: bool, obj: int | None, c_lift: float, c_shake: float, fingers: int,
@@ -409,8 +493,9 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
         path = np.array(tr.path, dtype=np.float64).reshape(-1, 4)
         path.flags.writeable = False
         return TrialResult(lifted, held, name, c_lift, c_shake, fingers, failure, mode,
-                           float(world.data.time) - tr.t0, path)
+                           float(world.data.time) - tr.t0, path, T_close, touched, shortfall)
 
+    T_close, touched, shortfall = np.full((4, 4), np.nan), None, math.nan
     traj = None
     if not fast:
         traj = trajectory or JointTrajectory.straight(world.q_arm(), q_pre if ok else q_grasp)
@@ -430,16 +515,25 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
     else:
         tr.follow(traj)
         tr.hold(cfg.settle_s)
-        if np.abs(world.q_arm() - q_pre).max() > 0.05 and np.abs(world.q_arm() - q_grasp).max() > 0.05:
+        at_pre = np.abs(world.q_arm() - q_pre).max() <= 0.05
+        if not at_pre and np.abs(world.q_arm() - q_grasp).max() > 0.05:
             return result(False, False, None, math.nan, math.nan, 0, "trajectory")
+        if not at_pre:  # the trajectory already ended at the close pose: nothing left to approach
+            approach = q_grasp[None, :]
 
-    # approach straight along out
+    # the guarded approach along the approach waypoints to the close pose
     tr.recording = True
     tr.record()
-    T_from = kin.palm_pose(tr.q_ref)
-    tr.move_palm(lambda s: _shifted(T_from, _smooth(s) * (T_grasp[:3, 3] - T_from[:3, 3])),
-                 float(np.linalg.norm(T_grasp[:3, 3] - T_from[:3, 3])) / cfg.approach_speed, q_grasp)
-    tr.hold(0.05)
+    tr.q_ref = world.q_arm() if traj is not None else tr.q_ref
+    waypoints = np.vstack((tr.q_ref[None, :], approach))
+    touched = tr.guarded(_timed(kin, waypoints, cfg.approach_speed))
+    if touched is None:
+        tr.hold(0.05)
+        touched = tr.palm_side_contact()
+        if touched is not None:
+            tr.q_ref = world.q_arm()
+    T_close = kin.palm_pose(world.q_arm())
+    shortfall = float(np.linalg.norm(T_close[:3, 3] - T_grasp[:3, 3]))
 
     # close
     tr.hand.close(tr.d)

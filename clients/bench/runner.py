@@ -167,12 +167,15 @@ class BenchWorker:
     def _fast_check(self, trial: Trial, chosen: Any) -> bool | None:
         """Whether the chosen grasp holds in a fast trial (the arm placed at the pre-grasp, no trajectory) from
         the same reset: the grasp's own quality, apart from the execution along the planned path."""
-        from stairgrasp.adapters.stair2.trials import Grasp
-        from stairgrasp.clients.simloop import try_candidates
+        from types import SimpleNamespace
+
+        from stairgrasp.clients.simloop import as_grasp, try_candidates
 
         if chosen is None:
             return None
-        grasp = Grasp(np.asarray(chosen.q)[:self.adapter.n_arm], chosen.spread, float(chosen.opening))
+        # the pre-grasp and approach as planning computes them from the candidate (no IK in the trial)
+        grasp = as_grasp(SimpleNamespace(q_arm=np.asarray(chosen.q)[:self.adapter.n_arm], spread=chosen.spread,
+                                         opening=float(chosen.opening)))
         with self.adapter.lock:
             (_, r), = try_candidates(self.adapter.world, trial.world_seed, [grasp], scene=trial.scene)
         return bool(r.held)

@@ -221,14 +221,17 @@ class Pipeline:
                 raise p.ProtocolError(p.ErrorCode.UNAVAILABLE, f"no live adapter for {robot!r} to execute on",
                                       stage="execute")
             spread = candidates.spreads[int(candidates.spread[plan.chosen])]
-            execute = p.ExecuteRequest(trajectory=plan.trajectory, close_at=plan.close_at, spread=spread,
+            # the planner's own pre-grasp and approach: the adapter drives them guarded and solves no IK
+            execute = p.ExecuteRequest(trajectory=plan.trajectory, approach_at=plan.approach_at,
+                                       close_at=plan.close_at, spread=spread,
                                        opening=float(candidates.opening[plan.chosen]))
             report = timed("execute", lambda: self._call("adapter", "execute", execute,
                                                          self.config.execute_timeout_s, state,
                                                          p.ExecutionReport, "execute", instance=robot))
             outcome = p.Outcome(planned=True, executed=report.executed, lifted=report.lifted, held=report.held)
             message = report.message
-            progress("execute", 1.0, f"lifted={report.lifted} held={report.held}")
+            progress("execute", 1.0, f"lifted={report.lifted} held={report.held} "
+                     f"(standoff {1e3 * float(candidates.standoff[plan.chosen]):.0f} mm, {report.message})")
         else:
             progress("plan", 1.0, "planned (not executed)")
 

@@ -4,7 +4,7 @@ the approach / close / lift chain, shortcutting and time parameterisation (seed 
 Pure core: numpy in, numpy out; no Zenoh, pydantic or Rerun.
 """
 
-from stairgrasp.services.planning.approach import PoseIKConfig, cartesian_chain, solve_pose_ik
+from stairgrasp.services.planning.approach import PoseIKConfig, approach_chain, cartesian_chain, solve_pose_ik
 from stairgrasp.services.planning.checker import CollisionChecker, bisection_order
 from stairgrasp.services.planning.config import PlannerName, PlanningConfig
 from stairgrasp.services.planning.errors import NoPathError, PlanningError
@@ -29,6 +29,7 @@ __all__ = [
     "Roadmap",
     "RoadmapStats",
     "SceneObstacle",
+    "approach_chain",
     "bisection_order",
     "cartesian_chain",
     "piece_duration",

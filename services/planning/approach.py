@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from stairgrasp.services.robot_model import RobotModel
 
-__all__ = ["PoseIKConfig", "cartesian_chain", "solve_pose_ik"]
+__all__ = ["PoseIKConfig", "approach_chain", "cartesian_chain", "solve_pose_ik"]
 
 
 @dataclass(frozen=True)
@@ -73,3 +73,14 @@ def cartesian_chain(model: RobotModel, q_start: np.ndarray, direction_world: np.
             return None
         nodes.append(q)
     return np.stack(nodes)
+
+
+def approach_chain(model: RobotModel, q_close: np.ndarray, pregrasp_distance: float = 0.10, step: float = 0.01,
+                   max_jump: float = 0.25) -> np.ndarray | None:
+    """The approach waypoints (K + 1, n_arm) [rad] of a candidate, as ``GraspPlanner`` plans them: from the
+    pre-grasp (row 0: the close pose at ``q_close`` moved ``pregrasp_distance`` [m] back along -out) to the
+    close pose (row K = q_close), nodes ``step`` [m] apart, orientation held; None when no continuous chain
+    exists. For trials that start at the pre-grasp without a planned path (the fast trials)."""
+    out = model.fk_arm(np.asarray(q_close, dtype=np.float64))[:3, 2]
+    chain = cartesian_chain(model, q_close, -out, pregrasp_distance, step, max_jump)
+    return None if chain is None else chain[::-1].copy()

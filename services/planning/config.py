@@ -40,10 +40,9 @@ class PlanningConfig:
         contact_margin: the approach's contact zone is where the palm is within the fingers' reach along out
             (at the candidate's opening) plus this of the grasp; there the fingers are checked against the scene
             without the target's points, the palm against all of it, both backed off ``hand_standoff`` [m].
-        hand_standoff: hand back-off along -out in the contact zone and the lift [m]; None = search's rule
-            (``robot_model.candidate.hand_standoff``: the palm side's reach in front of the palm site plus
-            1.5 cm), so a candidate search kept passes at its grasp. Pass ``SearchResult.hand_standoff`` to
-            match a search made with other settings exactly.
+        hand_standoff: hand back-off along -out in the contact zone and the lift [m]; None = search's contact
+            margin (``robot_model.candidate.CONTACT_MARGIN``, 1 cm), so a candidate search kept passes at its
+            close pose. Pass ``SearchResult.contact_margin`` to match a search made with other settings.
         merge_tolerance: approach/lift IK nodes are merged into one joint-space line while every node lies
             within this weighted-L1 distance of it [m].
         max_ik_jump: largest joint change between successive approach/lift IK nodes [rad].

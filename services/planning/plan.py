@@ -10,8 +10,10 @@ time budget:
    the candidate's opening (``CollisionChecker.finger_reach``) plus ``contact_margin`` of the grasp. Outside
    it everything is checked against the whole scene. Inside it the fingers are checked against the scene without the target's points (they are
    meant to touch, and at the BarrettHand's 10 cm reach they already brush it at the pre-grasp), the palm
-   against the whole scene, both backed off ``hand_standoff`` along -out (by default search's standoff, so
-   the grasp itself passes), the arm against everything;
+   against the whole scene, both backed off ``hand_standoff`` along -out (by default search's contact margin,
+   ``robot_model.candidate.CONTACT_MARGIN``, so the grasp itself passes), the arm against everything. The
+   grasp node is the candidate's own q_arm: the close pose search checked, standoff included (the grasp
+   contract, docs/architecture.md); the approach chain is the one adapters execute, guarded;
 2. lift: full-pose IK nodes straight up ``lift_height`` from the grasp; arm and hand (at the candidate's
    opening: the fingers stop on the object) against the scene without the target, which moves with the hand;
    hand backed off as in the contact zone (the fingers may rest on the table at the grasp);
@@ -36,7 +38,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from stairgrasp.services.planning.approach import cartesian_chain
+from stairgrasp.services.planning.approach import approach_chain, cartesian_chain
 from stairgrasp.services.planning.checker import CollisionChecker
 from stairgrasp.services.planning.config import PlannerName, PlanningConfig
 from stairgrasp.services.planning.errors import NoPathError, PlanningError
@@ -45,7 +47,7 @@ from stairgrasp.services.planning.roadmap import Roadmap
 from stairgrasp.services.planning.scene import PlanningScene, SceneObstacle
 from stairgrasp.services.planning.timing import time_parameterise
 from stairgrasp.services.robot_model import Obstacle, RobotModel
-from stairgrasp.services.robot_model.candidate import Candidate, hand_standoff
+from stairgrasp.services.robot_model.candidate import CONTACT_MARGIN, Candidate
 
 __all__ = ["Attempt", "GraspPlanner", "PlanResult", "SEGMENTS", "plan_grasp"]
 
@@ -158,8 +160,7 @@ class GraspPlanner:
         self.vmax = np.concatenate((v, np.full(h, cfg.hand_velocity_limit)))
         self.amax = np.concatenate((a, np.full(h, cfg.hand_acceleration_limit)))
         self.checker = CollisionChecker(self.model)
-        self.hand_standoff = (hand_standoff(self.model.hand_front_extent())
-                              if cfg.hand_standoff is None else cfg.hand_standoff)  # [m]
+        self.hand_standoff = CONTACT_MARGIN if cfg.hand_standoff is None else cfg.hand_standoff  # [m]
         self._roadmap: Roadmap | None = None
         self.joint_names = tuple(self.model.arm_joints) + tuple(self.model.hand.joint_names)
 
@@ -250,10 +251,9 @@ class GraspPlanner:
         out = np.asarray(cand.T_world_palm)[:3, 2]
 
         # 1. approach (solved from the grasp back to the pre-grasp, then reversed)
-        chain = cartesian_chain(model, cand.q_arm, -out, cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
+        chain = approach_chain(model, cand.q_arm, cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
         if chain is None:
             raise _Failure("approach_ik", "no continuous full-pose IK from the grasp back to the pre-grasp")
-        chain = chain[::-1]
         k = len(chain) - 1
         back = cfg.pregrasp_distance * (k - np.arange(k + 1)) / max(k, 1)  # distance from the grasp [m]
         far = back > ck.finger_reach(q_hand) + cfg.contact_margin + 1e-9

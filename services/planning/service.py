@@ -89,7 +89,8 @@ class PlanningHandler:
                                    status="chosen" if a.reason == "ok" else "no_path") for a in result.attempts]
         ms = (time.perf_counter() - t0) * 1e3
         self._log(ctx, model, result, ms)
-        return p.Plan(chosen=int(order[result.rank]), trajectory=traj, close_at=int(result.close_index),
+        return p.Plan(chosen=int(order[result.rank]), trajectory=traj,
+                      approach_at=int(result.segment("approach")[0]), close_at=int(result.close_index),
                       tried=tried, ms=ms)
 
     def _log(self, ctx: CallContext, model: RobotModel, result: PlanResult, ms: float) -> None:

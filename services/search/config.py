@@ -3,6 +3,9 @@
 Defaults are seed 000 chapter 4: yaw in [-90, 90] deg and pitch in [0, 90] deg in 30 deg steps (section 4.2,
 7 x 4 directions), wrist roll in 30 deg steps over [-165, 165] deg (12 values) and the openings 1.0 .. 0.0 by
 0.1 (section 4.3, taken from ``HandModel.opening_steps``), the hand's spreads in ``HandModel.spreads`` order.
+The palm's standoff from the surface is searched too (``standoff_gaps``; docs/architecture.md "The grasp
+contract"): seed 000 puts the palm at the grasp point, which on a hand with knuckles in front of the palm puts
+the knuckles inside the object.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from typing import Literal
 import numpy as np
 
 from stairgrasp.services.robot_model import IKConfig
-from stairgrasp.services.robot_model.candidate import SURFACE_MARGIN, hand_standoff
+from stairgrasp.services.robot_model.candidate import CONTACT_MARGIN, STANDOFF_GAPS, standoff_grid
 from stairgrasp.services.search.errors import SearchError
 from stairgrasp.services.validation import require_finite, require_non_negative, require_positive
 
@@ -36,18 +39,29 @@ class SearchConfig:
         one arm configuration per point;
       - ``roll``: as naive, plus the wrist roll over ``roll_deg``: 12 arm configurations per point;
       - ``full``: yaw x pitch directions and wrist rolls: 7 x 4 x 12 arm configurations per point.
-      Every mode then tries each spread (power, balanced) with the smallest collision-free opening from closed
-      (1.0) towards open, so at most 2 / 24 / 672 candidates per point. (Seed 000's naive hand is "open
-      spread, fingers fully open"; the BarrettHand's fully open fingers lie flat in the palm plane and hit the
-      table at almost every grasp point, so the opening search is applied in every mode, as the issue asks.)
+      Every mode tries each palm standoff of ``standoff_gaps`` and each spread (power, balanced) with the most
+      closed collision-free opening whose fingertips clear the object (``aperture_clearance``), so at most
+      2 / 24 / 672 candidates per point and standoff. (Seed 000's naive hand is "open spread, fingers fully
+      open"; the BarrettHand's fully open fingers lie flat in the palm plane and hit the table at almost every
+      grasp point, so the opening search is applied in every mode, as the issue asks.)
 
     Attributes:
         step_deg: grid step of yaw, pitch and roll [deg].
         yaw_deg, pitch_deg, roll_deg: (low, high) ranges, inclusive [deg].
-        surface_margin: the hand's palm side (palm, knuckles) rests on the surface it grasps, so every hand
-            obstacle check is made with the hand backed off along -out by the palm side's reach in front of
-            the palm site (``RobotModel.hand_front_extent``, >= 0) plus this margin [m] (one 1 cm octree cell
-            and half a cell; coal octrees take no negative security margins).
+        standoff_gaps: the searched gaps between the palm side (palm, knuckles) and the surface at the close
+            pose [m]; the candidate's standoff (palm site to grasp point along out) is the palm side's reach
+            in front of the palm site (``RobotModel.hand_front_extent``) plus the gap. Seed 002's proposals
+            add the same standoffs to the seed's palmar distance (Algorithm 1).
+        contact_margin: the hand is checked against the scene at its close pose backed off this far along
+            -out [m] (one 1 cm octree cell: a hand resting on the surface is not inside it; coal octrees take
+            no negative security margins).
+        aperture_clearance: the fingertips must clear the target's points within their reach by this much
+            on each side of the palm, across the closing direction, at the chosen opening [m] (one octree
+            cell and the camera's noise; ``robot_model.aperture``).
+        opening_relax: from the most closed opening that clears the object, at most this many opening steps
+            towards open are tried for a collision-free hand (2: 0.2 of the opening range); the fingers then
+            stay near the tightest aperture that clears, never open flat by default.
+        max_object_points: the target's points used for the aperture rule, subsampled evenly [count].
         ik: IK settings for one solution per direction (warm-started from the point's previous solution).
         closed_form_ik: in ``full`` mode, solve the directions with the robot's closed-form IK when it has
             one (``RobotModel.closed_form_ik``: the WAM's spherical shoulder and wrist), the solution nearest
@@ -62,7 +76,11 @@ class SearchConfig:
     yaw_deg: tuple[float, float] = (-90.0, 90.0)
     pitch_deg: tuple[float, float] = (0.0, 90.0)
     roll_deg: tuple[float, float] = (-165.0, 165.0)
-    surface_margin: float = SURFACE_MARGIN
+    standoff_gaps: tuple[float, ...] = STANDOFF_GAPS
+    contact_margin: float = CONTACT_MARGIN
+    aperture_clearance: float = 0.01
+    opening_relax: int = 2
+    max_object_points: int = 256
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_solutions=1, n_random_seeds=1))
     closed_form_ik: bool = True
     grid_min_configs: int = 1000
@@ -76,11 +94,15 @@ class SearchConfig:
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise SearchError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
-        require_non_negative(self, ("grid_min_configs", "surface_margin"), SearchError)
+        require_non_negative(self, ("grid_min_configs", "contact_margin", "aperture_clearance",
+                                    "opening_relax", "max_object_points"), SearchError)
+        gaps = np.asarray(self.standoff_gaps, dtype=np.float64)
+        if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps < 0):
+            raise SearchError(f"standoff_gaps must be one or more finite gaps >= 0 m, got {self.standoff_gaps}")
 
-    def hand_standoff(self, front_extent: float) -> float:
-        """How far the hand is backed off along -out for its obstacle checks [m] (planning's rule too)."""
-        return hand_standoff(front_extent, self.surface_margin)
+    def standoffs(self, front_extent: float) -> np.ndarray:
+        """(G,) the searched standoffs [m]: palm site to surface along out (``candidate.standoff_grid``)."""
+        return standoff_grid(front_extent, tuple(self.standoff_gaps))
 
     @property
     def yaws(self) -> np.ndarray:

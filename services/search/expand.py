@@ -1,10 +1,13 @@
 """Grasp-point expansion: 3-D grasp points -> feasible arm + hand configurations (seed 000 chapter 4).
 
-For each grasp point: directions (yaw x pitch, or one IK-chosen direction in naive/roll), one IK solution per
-direction, wrist rolls (set on the last arm joint; re-solved with the roll locked if the roll moves the palm
-on this arm), then per spread the smallest collision-free opening from closed towards open. Every kept
-candidate is inside the joint limits, free of the scene (the hand backed off by ``SearchConfig.hand_standoff``)
-and free of self-collision.
+For each grasp point: directions (yaw x pitch, or one IK-chosen direction in naive/roll), the palm standoffs
+(``SearchConfig.standoffs``: the palm site that far back along -out from the point), one IK solution per
+direction and standoff, wrist rolls (set on the last arm joint; re-solved with the roll locked if the roll
+moves the palm on this arm), then per spread the most closed collision-free opening whose fingertips clear the
+target's points across the closing direction (``robot_model.aperture``), towards open. A candidate's
+``T_world_palm`` is the palm pose at which the hand closes (docs/architecture.md "The grasp contract"); every
+kept candidate is inside the joint limits, free of the scene at that pose (the hand backed off only by
+``SearchConfig.contact_margin``) and free of self-collision.
 
 IK in ``full`` mode: with the robot's closed-form solver (``RobotModel.closed_form_ik``, the WAM's) every
 direction of every point in one call, the solution nearest the IK seed posture (``home_q_arm``); otherwise
@@ -30,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
+from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
 from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from stairgrasp.services.robot_model.voxels import VoxelGrid
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
@@ -58,7 +62,7 @@ class _Clock:
 @dataclass(frozen=True)
 class _Records:
     """Arm configurations at their rolls: IK solution index (R,) into the search's list, q_arm (R, n_arm),
-    palm poses (R, 4, 4)."""
+    palm poses at close (R, 4, 4)."""
 
     config: np.ndarray
     q_arm: np.ndarray
@@ -72,18 +76,24 @@ def expand(
     config: SearchConfig = SearchConfig(),
     constraints: SearchConstraints = SearchConstraints(),
     segment_ids: np.ndarray | None = None,
+    cloud: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
 ) -> SearchResult:
     """Expand grasp points into feasible candidates.
 
     Args:
-        grasp_points: (K, 3) world points [m] where the palm centre must be.
+        grasp_points: (K, 3) world points [m] on the surface in front of the palm centre (the palm site is
+            a standoff back along -out from each).
         obstacle: the scene (a coal octree of the cloud, see ``obstacle_from_points``), or None.
         model: robot model (not thread-safe: one per worker, ``RobotModel.clone``); its hand is the hand.
         config: mode and grids (seed 000 chapter 4 defaults).
         constraints: approach cone, workspace box, target segment.
         segment_ids: (K,) segment id of each point, needed when ``constraints.target_segment`` is set.
+        cloud, labels: (N, 3) world points [m] and their (N,) segment ids: the target's points of each grasp
+            point (those of its segment) for the aperture rule; without them the fingertips need only clear
+            the grasp point itself.
 
-    Candidates come in the order point, direction (pitch-major), roll, spread.
+    Candidates come in the order point, direction (pitch-major), standoff, roll, spread.
     """
     points = np.asarray(grasp_points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
@@ -111,9 +121,10 @@ def expand(
     arm_fixed = [i for i in model.arm_geom_ids if i not in arm_rolled]
     arm_rolled_ids = [i for i in model.arm_geom_ids if i in arm_rolled]
     p_base = model.T_world_base[:3, 3]
-    standoff = config.hand_standoff(model.hand_front_extent())
+    standoff = config.contact_margin  # the hand checks' back-off at the close pose [m]
+    standoffs = config.standoffs(model.hand_front_extent())  # (G,) palm site to the grasp point [m]
     home = np.asarray(model.home_q_arm)
-    by_direction: dict[tuple[float, float], np.ndarray] = {}  # (yaw, pitch) -> last IK solution found
+    by_direction: dict[tuple[float, float, float], np.ndarray] = {}  # (yaw, pitch, s) -> last IK solution
     rng = np.random.default_rng(config.ik.rng_seed)
 
     # 1. directions per point, then IK: with the closed-form solver all points at once, each direction's
@@ -140,29 +151,39 @@ def expand(
                         counts["outside_approach_cone"] += 1
         todo.append((k, p, directions))
     if config.mode == "full" and config.closed_form_ik and model.closed_form_ik is not None:
-        solved_all = clock.run("ik", _solve_closed_form, model, todo, home)
+        solved_all = clock.run("ik", _solve_closed_form, model, todo, home, standoffs)
     else:
         solved_all = None
 
-    configs: list[tuple[int, np.ndarray, np.ndarray]] = []  # (k, q_arm, out)
+    configs: list[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]] = []  # (k, q_arm, out, standoff, p_palm)
     for n_todo, (k, p, directions) in enumerate(todo):
         if config.mode == "full":
+            counts["standoffs"] += len(directions) * len(standoffs)
             if solved_all is not None:
                 solved = solved_all[n_todo]
             else:
-                solved = clock.run("ik", _solve_directions, model, p, directions, by_direction, home, config, rng)
-            counts["ik_failed"] += len(directions) - len(solved)
-            configs.extend((k, q, out) for q, _, _, out in solved)
+                solved = [row for s in standoffs for row in clock.run(
+                    "ik", _solve_directions, model, p, float(s), directions, by_direction, home, config, rng)]
+            counts["ik_failed"] += len(directions) * len(standoffs) - len(solved)
+            configs.extend((k, q, out, s, p - s * out) for q, _, _, out, s in solved)
         else:
             sols = clock.run("ik", solve_ik, model, p, None, home, config.ik)
             if not sols:
-                counts["ik_failed"] += 1
+                counts["standoffs"] += len(standoffs)
+                counts["ik_failed"] += len(standoffs)
                 continue
             out = model.fk_arm(sols[0])[:3, 2]
             if not constraints.in_cone(out):
                 counts["outside_approach_cone"] += 1
                 continue
-            configs.append((k, sols[0], out))
+            counts["standoffs"] += len(standoffs)
+            for s in standoffs:  # the same out, the palm backed off along it
+                target = p - float(s) * out
+                q_s = clock.run("ik", solve_ik, model, target, out, sols[0], config.ik) if s > 0 else sols
+                if not q_s:
+                    counts["ik_failed"] += 1
+                    continue
+                configs.append((k, q_s[0], out, float(s), target))
 
     # 2. rolls per IK solution, then the arm: roll-independent geoms (and self-collision when the roll moves no
     # arm geom) once per IK solution, the geoms the roll moves once per roll
@@ -174,7 +195,8 @@ def expand(
     # search (full mode)
     voxels = None
     if obstacle is not None and len(rec.config) >= config.grid_min_configs:
-        voxels = clock.run("arm_collision", _voxel_grid, obstacle, points, model, table, standoff)
+        voxels = clock.run("arm_collision", _voxel_grid, obstacle, points, model, table,
+                           standoff + float(standoffs.max()))
     # one arm check per distinct roll-independent part of q_arm
     # (at the first roll that has it, as a roll-by-roll search would)
     _, first, rec_check = np.unique(rec.q_arm[:, :roll_k], axis=0, return_index=True, return_inverse=True)
@@ -194,16 +216,23 @@ def expand(
     free_rows = np.flatnonzero(arm_free)
     q_arm_all, T_all = rec.q_arm[free_rows], rec.T_world_palm[free_rows]
 
-    # 3. the hand: the smallest free opening per (arm configuration, spread)
+    # 3. the hand: per (arm configuration, spread) the most closed opening whose fingertips clear the target,
+    # then towards open the first free one
     shapes = model.hand_shapes()
+    point_of_row = np.array([configs[rec.config[n]][0] for n in free_rows], dtype=np.int64)
+    start = clock.run("hand_collision", _clearing_starts, model, points, point_of_row, T_all, segment_ids, cloud,
+                      labels, spreads, table, config)
     found = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
-                      spreads, openings, table, standoff)
+                      spreads, openings, table, standoff, start, start + config.opening_relax)
 
     candidates: list[Candidate] = []
     for row, n in enumerate(free_rows):
-        k = configs[rec.config[n]][0]
+        k, _, _, s_palm, _ = configs[rec.config[n]]
         for s, spread in enumerate(spreads):
             o = found[row, s]
+            if start[row, s] < 0:
+                counts["too_wide"] += 1
+                continue
             if o < 0:
                 counts["no_free_opening"] += 1
                 continue
@@ -211,13 +240,46 @@ def expand(
             candidates.append(Candidate(
                 q_arm=rec.q_arm[n].copy(), q_hand=table.entries[(spread, openings[o])][0].copy(),
                 T_world_palm=rec.T_world_palm[n].copy(), spread=spread, opening=float(openings[o]),
-                point_index=k))
+                point_index=k, standoff=float(s_palm)))
 
     ms = clock.ms
     funnel = Funnel(**counts, ms_ik=ms["ik"], ms_arm_collision=ms["arm_collision"],
                     ms_hand_collision=ms["hand_collision"], ms_total=(time.perf_counter() - t_start) * 1e3)
     log.debug("search %s: %s", config.mode, funnel)
-    return SearchResult(candidates=tuple(candidates), funnel=funnel, hand_standoff=standoff)
+    return SearchResult(candidates=tuple(candidates), funnel=funnel, contact_margin=standoff)
+
+
+def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.ndarray, T_world_palm: np.ndarray,
+                     segment_ids: np.ndarray | None, cloud: np.ndarray | None, labels: np.ndarray | None,
+                     spreads: tuple[str, ...], table: HandTable, config: SearchConfig) -> np.ndarray:
+    """(R, S) index into the openings of the most closed opening whose fingertips clear the target's points
+    within their reach, across the closing direction, by ``config.aperture_clearance``; -1 where none does.
+    The target of a row is its grasp point's segment in ``cloud`` / ``labels`` (the grasp point alone when
+    these are not given)."""
+    n_rows = len(point_of_row)
+    start = np.full((n_rows, len(spreads)), -1, dtype=np.int64)
+    if n_rows == 0:
+        return start
+    have_segments = cloud is not None and labels is not None and segment_ids is not None
+    cloud_pts = None if cloud is None else np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+    label_arr = None if labels is None else np.asarray(labels).reshape(-1)
+    by_target: dict[int, np.ndarray] = {}
+    for k in np.unique(point_of_row).tolist():
+        seg = int(segment_ids[k]) if have_segments else -1
+        key = seg if seg >= 0 else -1 - k
+        if key not in by_target:
+            if seg >= 0:
+                pts = cloud_pts[label_arr == seg]
+                step = max(1, int(np.ceil(len(pts) / max(1, config.max_object_points))))
+                by_target[key] = np.vstack((pts[::step], points[k][None, :]))
+            else:
+                by_target[key] = points[k][None, :]
+        rows = np.flatnonzero(point_of_row == k)
+        for s, spread in enumerate(spreads):
+            extent = object_extent(by_target[key], T_world_palm[rows], table.reaches, model.hand.grasp_sphere.radius,
+                                   table.bounds[spread], config.aperture_clearance)
+            start[rows, s] = first_clearing(extent, table.bounds[spread], config.aperture_clearance)
+    return start
 
 
 def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: HandTable,
@@ -234,7 +296,8 @@ def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table
     return VoxelGrid.from_obstacle(obstacle, (points.min(axis=0) - margin, points.max(axis=0) + margin))
 
 
-def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np.ndarray, np.ndarray]],
+def _roll_all(model: RobotModel, points: np.ndarray,
+              configs: list[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]],
               rolls: np.ndarray, config: SearchConfig, counts: Counter, clock: _Clock) -> _Records:
     """Every IK solution of ``configs`` at each roll (n,) [rad] (in-limit rolls), solution-major.
 
@@ -259,8 +322,7 @@ def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np
         return _Records(index, q, T)
     keep, Ts = [], []
     for n in range(q.shape[0]):
-        k, _, out = configs[index[n]]
-        p = points[k]
+        _, _, out, _, p = configs[index[n]]
         T = model.fk_arm(q[n])
         if not palm_matches(T, p, out, config.ik):  # the roll moved the palm on this arm
             sols = clock.run("ik", solve_ik, model, p, out, q[n], config.ik, {roll_k: float(q[n, roll_k])})
@@ -275,35 +337,41 @@ def _roll_all(model: RobotModel, points: np.ndarray, configs: list[tuple[int, np
 
 
 def _solve_closed_form(model: RobotModel, todo: list[tuple[int, np.ndarray, list[tuple[float, float, np.ndarray]]]],
-                       home: np.ndarray) -> list[list[tuple[np.ndarray, float, float, np.ndarray]]]:
-    """Per point of ``todo``: (q_arm, yaw, pitch, out) of every direction the closed-form IK reaches, the
-    solution nearest the seed posture ``home`` (points beyond the arm's reach bound are skipped)."""
-    rows = [(n, p, d) for n, (_, p, dirs) in enumerate(todo)
-            if float(np.linalg.norm(p - model.p_world_first_joint)) <= model.reach for d in dirs]
-    out: list[list[tuple[np.ndarray, float, float, np.ndarray]]] = [[] for _ in todo]
+                       home: np.ndarray, standoffs: np.ndarray
+                       ) -> list[list[tuple[np.ndarray, float, float, np.ndarray, float]]]:
+    """Per point of ``todo``: (q_arm, yaw, pitch, out, standoff) of every direction and standoff the closed-form
+    IK reaches (the palm site ``standoff`` back along -out from the point), direction-major, the solution nearest
+    the seed posture ``home`` (palm targets beyond the arm's reach bound are skipped)."""
+    rows = [(n, p - s * d[2], d, float(s)) for n, (_, p, dirs) in enumerate(todo) for d in dirs for s in standoffs]
+    rows = [r for r in rows if float(np.linalg.norm(r[1] - model.p_world_first_joint)) <= model.reach]
+    out: list[list[tuple[np.ndarray, float, float, np.ndarray, float]]] = [[] for _ in todo]
     if not rows:
         return out
-    P = np.array([p for _, p, _ in rows])
-    O = np.array([d[2] for _, _, d in rows])
+    P = np.array([r[1] for r in rows])
+    O = np.array([r[2][2] for r in rows])
     q, ok = model.closed_form_ik.solve(P, O, np.tile(home, (len(rows), 1)))
     for i in np.flatnonzero(ok):
-        n, _, (yaw, pitch, direction) = rows[i]
-        out[n].append((q[i].copy(), yaw, pitch, direction))
+        n, _, (yaw, pitch, direction), s = rows[i]
+        out[n].append((q[i].copy(), yaw, pitch, direction, s))
     return out
 
 
-def _solve_directions(model: RobotModel, p: np.ndarray, directions: list[tuple[float, float, np.ndarray]],
-                      by_direction: dict[tuple[float, float], np.ndarray], home: np.ndarray,
-                      config: SearchConfig, rng: np.random.Generator) -> list[tuple[np.ndarray, float, float, np.ndarray]]:
-    """One DLS IK solution per direction, all directions of a point solved together.
+def _solve_directions(model: RobotModel, p: np.ndarray, standoff: float,
+                      directions: list[tuple[float, float, np.ndarray]],
+                      by_direction: dict[tuple[float, float, float], np.ndarray], home: np.ndarray,
+                      config: SearchConfig, rng: np.random.Generator
+                      ) -> list[tuple[np.ndarray, float, float, np.ndarray, float]]:
+    """One DLS IK solution per direction, the palm ``standoff`` [m] back along -out from the point (3,), all
+    directions of a point solved together.
 
     Seeds: the solution of the same direction at the last point that reached it (grasp points lie close
     together), else the home pose; failures retry from home, then from ``config.ik.n_random_seeds`` random
     configurations."""
-    if not directions or float(np.linalg.norm(p - model.p_world_first_joint)) > model.reach:
+    if not directions or float(np.linalg.norm(p - model.p_world_first_joint)) > model.reach + standoff:
         return []
-    keys = [(yaw, pitch) for yaw, pitch, _ in directions]
+    keys = [(yaw, pitch, standoff) for yaw, pitch, _ in directions]
     outs = np.array([out for _, _, out in directions])
+    targets = p[None, :] - standoff * outs  # (D, 3) palm sites
     seeds = np.array([by_direction.get(k, home) for k in keys])
     from_home = np.array([k not in by_direction for k in keys])
     q = np.empty_like(seeds)
@@ -317,11 +385,11 @@ def _solve_directions(model: RobotModel, p: np.ndarray, directions: list[tuple[f
         idx = np.flatnonzero(todo)
         if idx.size == 0:
             continue
-        q_try, ok_try = solve_ik_batch(model, np.tile(p, (idx.size, 1)), outs[idx], start[idx], config.ik)
+        q_try, ok_try = solve_ik_batch(model, targets[idx], outs[idx], start[idx], config.ik)
         q[idx[ok_try]] = q_try[ok_try]
         ok[idx[ok_try]] = True
     solved = []
     for k in np.flatnonzero(ok):
         by_direction[keys[k]] = q[k].copy()
-        solved.append((q[k].copy(), directions[k][0], directions[k][1], directions[k][2]))
+        solved.append((q[k].copy(), directions[k][0], directions[k][1], directions[k][2], standoff))
     return solved

@@ -1,9 +1,12 @@
 """Full palm poses -> feasible candidates: the back end of the orthogonal and componentwise strategies.
 
-Seed 002 gives a palm pose (approach and hand axes); this solves the arm for it (position + out by IK, then
-the wrist roll that turns the palm's closing axis onto the target's), checks the arm, and finds the smallest
-collision-free opening for each spread, exactly as search does for its own configurations. A pose whose IK
-fails is skipped, so a list of alternatives in order of preference implements the seed's axis-order fallback.
+Seed 002 gives a palm pose (approach and hand axes) with the palm at the points' extent along out (Algorithm
+1's palmar distance); this backs the palm off by each of search's standoffs (``SearchConfig.standoffs``: the
+knuckles in front of the palm site plus a gap), solves the arm for each (position + out by IK, then the wrist
+roll that turns the palm's closing axis onto the target's), checks the arm, and finds for each spread the most
+closed collision-free opening whose fingertips clear the target's points, exactly as search does for its own
+configurations. A pose whose IK fails is skipped, so a list of alternatives in order of preference implements
+the seed's axis-order fallback.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from .config import SearchConfig
 from .directions import palm_matches
 from .openings import HandTable, smallest_opening
+from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
 from .result import SearchResult
 
 __all__ = ["configure_poses"]
@@ -33,27 +37,37 @@ def _wrap_into(angle: float, lo: float, hi: float) -> float | None:
 
 
 def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel,
-                    config: SearchConfig = SearchConfig(), max_candidates: int | None = None) -> SearchResult:
-    """Candidates for palm poses (P, 4, 4) in order of preference; at most one per pose and spread.
+                    config: SearchConfig = SearchConfig(), max_candidates: int | None = None,
+                    object_points: np.ndarray | None = None) -> SearchResult:
+    """Candidates for palm poses (P, 4, 4) at the surface (the seed's palm), in order of preference; at most one
+    per pose, standoff and spread, each at its close pose (the palm backed off by the standoff along -out).
 
     The closing axis may be matched either way round (x or -x): the roll nearer the joint's mid-range that
     reaches the pose is taken first. ``point_index`` of each candidate is the index of its pose.
+    ``object_points`` (N, 3) [m]: the target's points, for the aperture rule (None: no object to clear).
     """
     T_targets = np.asarray(T_targets, dtype=np.float64).reshape(-1, 4, 4)
     t0 = time.perf_counter()
     counts: Counter[str] = Counter()
     hand = model.hand
     table = HandTable(model, hand.spread_names, hand.opening_steps)
-    standoff = config.hand_standoff(model.hand_front_extent())
+    standoff = config.contact_margin
+    standoffs = config.standoffs(model.hand_front_extent())
+    obj = np.zeros((0, 3)) if object_points is None else np.asarray(object_points, np.float64).reshape(-1, 3)
+    if len(obj) > config.max_object_points:
+        obj = obj[::int(np.ceil(len(obj) / config.max_object_points))]
     roll_k = model.roll_joint_index
     lo, hi = model.arm_lower[roll_k], model.arm_upper[roll_k]
     home = np.asarray(model.home_q_arm)
     candidates: list[Candidate] = []
     ms_ik = 0.0
-    for i, T in enumerate(T_targets):
-        counts["targets"] += 1
-        counts["directions"] += 1
-        p, out, x_target = T[:3, 3], T[:3, 2], T[:3, 0]
+    poses = [(i, T, float(s)) for i, T in enumerate(T_targets) for s in standoffs]
+    counts["targets"] += len(T_targets)
+    counts["directions"] += len(T_targets)
+    counts["standoffs"] += len(poses)
+    for i, T, s_palm in poses:
+        out, x_target = T[:3, 2], T[:3, 0]
+        p = T[:3, 3] - s_palm * out
         t = time.perf_counter()
         sols = solve_ik(model, p, out, home, config.ik)
         ms_ik += (time.perf_counter() - t) * 1e3
@@ -85,7 +99,14 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
                 continue
             placed = True
             for spread in hand.spread_names:
-                found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff)
+                extent = object_extent(obj, T_palm[None], table.reaches, hand.grasp_sphere.radius,
+                                       table.bounds[spread], config.aperture_clearance)
+                start = int(first_clearing(extent, table.bounds[spread], config.aperture_clearance)[0])
+                if start < 0:
+                    counts["too_wide"] += 1
+                    continue
+                found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff,
+                                         start, start + config.opening_relax)
                 if found is None:
                     counts["no_free_opening"] += 1
                     continue
@@ -94,11 +115,11 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
                 counts["kept"] += 1
                 candidates.append(Candidate(q_arm=q_arm_c, q_hand=q_hand_c,
                                             T_world_palm=model.fk(q_full, model.palm_frame_id), spread=spread,
-                                            opening=float(opening), point_index=i))
+                                            opening=float(opening), point_index=i, standoff=s_palm))
             break
         if not placed:
             counts["arm_in_collision"] += 1
         if max_candidates is not None and len(candidates) >= max_candidates:
             break
     funnel = Funnel(**counts, ms_ik=ms_ik, ms_total=(time.perf_counter() - t0) * 1e3)
-    return SearchResult(candidates=tuple(candidates), funnel=funnel, hand_standoff=standoff)
+    return SearchResult(candidates=tuple(candidates), funnel=funnel, contact_margin=standoff)

@@ -84,5 +84,5 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
     else:
         component, targets = componentwise_grasps(points_world, geom, replace(componentwise, orthogonal=ortho),
                                                   seed=seed)
-    result = configure_poses(stack_poses(targets), obstacle, model, config)
+    result = configure_poses(stack_poses(targets), obstacle, model, config, object_points=points_world)
     return Proposal(targets=tuple(targets), component=component, result=result)

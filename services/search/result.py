@@ -1,4 +1,4 @@
-"""Search results: candidates (feasible by construction), the funnel, and the standoff the checks used."""
+"""Search results: candidates (feasible by construction), the funnel, and the contact margin the checks used."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ __all__ = ["SearchResult"]
 
 @dataclass(frozen=True)
 class SearchResult:
-    """Candidates, the funnel, and the standoff [m] the hand checks used (see ``SearchConfig``)."""
+    """Candidates, the funnel, and the back-off along -out [m] the hand checks at the close pose used
+    (``SearchConfig.contact_margin``)."""
 
     candidates: tuple[Candidate, ...]
     funnel: Funnel
-    hand_standoff: float
+    contact_margin: float

@@ -60,7 +60,9 @@ class SearchHandler:
             config = replace(self.config, mode=request.mode.value)
             result = expand(np.asarray(request.scene.grasp_points, np.float64), obstacle, robot.model,
                             config=config, constraints=constraints,
-                            segment_ids=np.asarray(request.scene.grasp_segments))
+                            segment_ids=np.asarray(request.scene.grasp_segments),
+                            cloud=np.asarray(request.scene.cloud.points, np.float64),
+                            labels=np.asarray(request.scene.labels))
         except SearchError as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, str(e), stage="search") from None
         wire = _to_wire(request.robot, robot.model, result, ms_occupancy)

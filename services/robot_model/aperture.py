@@ -1,0 +1,96 @@
+"""The hand's aperture across its closing direction, and an object's extent across it: the opening rule.
+
+A grasp's opening is chosen so that the open fingers clear the object they are to close on (docs/architecture.md
+"The grasp contract"): at the close pose the target's points within the fingers' reach at that opening
+(palm-frame ``0 <= z <= fingertip_extension(opening)``, ``|y| <= half_width``) are projected on palm x, the
+closing direction; the fingertips on each side of the palm (+x: F1/F2 on the BarrettHand, -x: F3; a fingertip
+is the finger's distal link) must lie outside the points on that side by a clearance. The opening is then the most closed (smallest-aperture) one that clears and is free of the scene,
+not the fully open hand whose flat fingers clear everything and grasp nothing.
+
+Pure numpy on the robot model's hand placements.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stairgrasp.services.robot_model.model import RobotModel
+
+__all__ = ["finger_bounds", "first_clearing", "object_extent"]
+
+
+def _fingertip_geoms(model: RobotModel) -> list[int]:
+    """Positions (into ``hand_geom_ids``) of the distal finger links: the geoms moved by the most flexion joints
+    (the BarrettHand's outer links; every finger link of a one-joint finger)."""
+    flexion = np.flatnonzero(np.asarray(model.hand.q_open) != np.asarray(model.hand.q_closed))
+    moved_by = model.hand_geom_joints()
+    count = [len(set(moved_by[g]) & set(flexion.tolist())) for g in model.hand_geom_ids]
+    top = max(count, default=0)
+    return [j for j, c in enumerate(count) if c == top and c > 0]
+
+
+def _local_points(geometry) -> tuple[np.ndarray, float]:
+    """A shape's core points (P, 3) in its own frame and the radius around them [m]: a capsule's two axis ends
+    and radius, otherwise its local AABB's corners and 0."""
+    half = getattr(geometry, "halfLength", None)
+    radius = getattr(geometry, "radius", None)
+    if half is not None and radius is not None and type(geometry).__name__ == "Capsule":
+        return np.array([[0.0, 0.0, half], [0.0, 0.0, -half]]), float(radius)
+    geometry.computeLocalAABB()
+    lo, hi = np.asarray(geometry.aabb_local.min_), np.asarray(geometry.aabb_local.max_)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]), 0.0
+
+
+def finger_bounds(model: RobotModel, spread: str, opening: float) -> np.ndarray:
+    """(2,) [m]: how far the fingertips (distal links) on the +x side of the palm axis lie out along +x at their
+    innermost, and the same on the -x side along -x, at this spread and opening (palm frame). A finger's side
+    is where it points fully open (opening 0); a value < 0 means that side's fingertips cross the palm axis."""
+    geoms = model.hand_geometries()
+    fingers = _fingertip_geoms(model)
+    open_place = model.hand_placements(model.hand.joint_values(spread, 0.0))
+    place = model.hand_placements(model.hand.joint_values(spread, opening))
+    bounds = np.full(2, np.inf)
+    for j in fingers:
+        local, r = _local_points(geoms[j])
+        side = 0 if open_place[j, 0, 3] >= 0.0 else 1
+        x = local @ place[j, 0, :3] + place[j, 0, 3]  # palm-frame x of the core points
+        inner = float(np.min(x) if side == 0 else np.min(-x)) - r
+        bounds[side] = min(bounds[side], inner)
+    return np.where(np.isfinite(bounds), bounds, 0.0)
+
+
+def object_extent(points_world: np.ndarray, T_world_palm: np.ndarray, reaches: np.ndarray, half_width: float,
+                  bounds: np.ndarray | None = None, clearance: float = 0.0) -> np.ndarray:
+    """(R, O, 2) [m]: the object's extent along +x and along -x of each palm pose (R, 4, 4) for each reach (O,)
+    [m] -- the largest palm-frame +x and -x (each >= 0) of the points (N, 3) [m] with ``0 <= z <= reach`` and
+    ``|y| <= half_width``; 0 where no point is in reach. With ``bounds`` (O, 2) (``finger_bounds`` per
+    opening), openings whose fingertips cannot clear even an empty extent by ``clearance`` are skipped (their
+    extent is reported as +inf)."""
+    P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
+    reaches = np.asarray(reaches, dtype=np.float64).reshape(-1)
+    out = np.zeros((T.shape[0], reaches.size, 2))
+    if bounds is not None:
+        hopeless = np.any(np.asarray(bounds) < clearance, axis=1)
+        out[:, hopeless] = np.inf
+    else:
+        hopeless = np.zeros(reaches.size, dtype=bool)
+    if P.shape[0] == 0 or T.shape[0] == 0:
+        return out
+    t = T[:, :3, 3]
+    axes = [T[:, :3, k] for k in range(3)]  # (R, 3) each: palm x, y, z in the world
+    x, y, z = (P @ a.T - np.sum(t * a, axis=1)[None, :] for a in axes)  # (N, R) palm-frame coordinates
+    band = (z >= 0.0) & (np.abs(y) <= half_width)
+    for o in np.flatnonzero(~hopeless):
+        inside = band & (z <= reaches[o])
+        out[:, o, 0] = np.max(np.where(inside, x, 0.0), axis=0)
+        out[:, o, 1] = np.max(np.where(inside, -x, 0.0), axis=0)
+    return out
+
+
+def first_clearing(extent: np.ndarray, bounds: np.ndarray, clearance: float) -> np.ndarray:
+    """(R,) index into the openings (in the order of ``bounds`` (O, 2), closed towards open) of the first
+    opening whose fingertips clear the extent (R, O, 2) at that opening by ``clearance`` [m] on both sides;
+    -1 where none does."""
+    ok = np.all(np.asarray(bounds)[None, :, :] >= np.asarray(extent) + clearance, axis=2)  # (R, O)
+    return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
