@@ -24,7 +24,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         from stairgrasp.clients.training.selection import train_selection
 
         out = train_selection(out=Path(args.out) if args.out else None, seed=args.seed, n_scenes=args.scenes,
-                              jobs=args.jobs, report=sys.stdout)
+                              jobs=args.jobs, report=sys.stdout, model=args.model,
+                              **({} if args.holdout is None else {"n_holdout": args.holdout}))
     print(f"wrote {out} (sha256 {hashlib.sha256(Path(out).read_bytes()).hexdigest()[:16]})")
     return 0
 
@@ -40,4 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="the seed; the same seed gives the same file")
     p.add_argument("--scenes", type=int, default=None, help="number of training scenes (default per model)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for simulated trials (selection)")
+    p.add_argument("--holdout", type=int, default=None,
+                   help="selection: held-out scenes of another seed stream (default 12; 0 = none)")
+    p.add_argument("--model", choices=["seed", "full"], default="full",
+                   help="selection: the feature set of the saved model (seed = seed 001's 19 features, full = "
+                        "with the contact normals and the object features; both are evaluated)")
     p.set_defaults(func=cmd_train)

@@ -9,9 +9,11 @@ import pytest
 
 from stairgrasp.adapters.stair2.trials import Grasp, run_trial
 from stairgrasp.adapters.stair2.world import SimWorld
-from stairgrasp.clients.catalogue import SIZE_RANGES, TRAINING_CLASSES
+from stairgrasp.clients.catalogue import SINGLE_CLASSES, SIZE_RANGES
 from stairgrasp.clients.simloop import stratified_order
-from stairgrasp.clients.training.selection import cv_table, default_holdout_path, load_holdout
+from stairgrasp.clients.training.selection import (cv_table, default_holdout_path, evaluate_models, holdout_metrics,
+                                                   load_holdout)
+from stairgrasp.clients.training.shapes import DENSITY, FRICTION, TRAINING_SHAPES
 from stairgrasp.clients.training.selection_data import (
     Dataset,
     DatasetConfig,
@@ -20,11 +22,11 @@ from stairgrasp.clients.training.selection_data import (
     scene_samples,
     training_scene,
 )
-from stairgrasp.services.selection import FEATURE_NAMES, cross_validate, load_model, score
+from stairgrasp.services.selection import FEATURE_NAMES, cross_validate, feature_names_of, load_model, score
 from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
 
 TINY = DatasetConfig(good_per_object=2, bad_per_object=2, max_trials=5, give_up_after=5, max_attempts=20,
-                     classes=("block", "cup"))
+                     classes=("box", "cylinder"))
 SEED = 12345  # not the shipped model's seed (0)
 
 
@@ -35,15 +37,18 @@ def tiny() -> Dataset:
 
 def test_dataset_has_finite_features_and_trial_labels(tiny: Dataset) -> None:
     assert tiny.X.shape == (len(tiny), 19) and tiny.X_cn.shape == (len(tiny), 22)
+    assert tiny.X_full.shape == (len(tiny), 36)
     assert len(tiny) > 0 and np.all(np.isfinite(tiny.X)) and np.all(np.isfinite(tiny.X_cn))
+    assert np.all(np.isfinite(tiny.X_full))
     assert set(np.unique(tiny.y)) <= {0, 1}
     np.testing.assert_array_equal(tiny.X_cn[:, :19], tiny.X)
+    np.testing.assert_array_equal(tiny.X_full[:, :22], tiny.X_cn)
     for s in tiny.meta["scenes"]:
         mine = tiny.scene_ids == s["scene"]
         assert s["good"] == int(tiny.y[mine].sum()) <= TINY.good_per_object
         assert s["bad"] == int((tiny.y[mine] == 0).sum()) <= TINY.bad_per_object
         assert s["good"] + s["bad"] <= s["trials"] <= TINY.max_trials
-    assert list(tiny.object_classes[tiny.scene_ids == 0]) == ["block"] * int((tiny.scene_ids == 0).sum())
+    assert list(tiny.object_classes[tiny.scene_ids == 0]) == ["box"] * int((tiny.scene_ids == 0).sum())
 
 
 def test_labels_replay_as_the_trials_they_came_from() -> None:
@@ -61,26 +66,31 @@ def test_same_seed_same_data_for_any_jobs(tiny: Dataset) -> None:
     again = generate_selection_dataset(seed=SEED, n_scenes=2, jobs=2, config=TINY)
     np.testing.assert_array_equal(again.X, tiny.X)
     np.testing.assert_array_equal(again.X_cn, tiny.X_cn)
+    np.testing.assert_array_equal(again.X_full, tiny.X_full)
     np.testing.assert_array_equal(again.y, tiny.y)
     np.testing.assert_array_equal(again.scene_ids, tiny.scene_ids)
     assert again.meta["scenes"] == tiny.meta["scenes"]
 
 
-def test_objects_follow_the_class_ranges() -> None:
+def test_training_shapes_are_broad_and_not_the_benchmarks() -> None:
     rng = np.random.default_rng(0)
-    types = {"plate": "plate", "bowl": "bowl", "block": "box", "cup": "cup"}
-    assert [c.name for c in TRAINING_CLASSES] == list(types)
-    for cls in TRAINING_CLASSES:
+    assert len(TRAINING_SHAPES) >= 10
+    bench_builders = {c.build for c in SINGLE_CLASSES}
+    types = set()
+    for cls in TRAINING_SHAPES:
+        assert cls.build not in bench_builders
         specs = [cls.build(rng) for _ in range(5)]
-        assert all(s["shape"]["type"] == types[cls.name] and 0.0 < s["friction"] <= 1.0 for s in specs)
-        lo, hi = SIZE_RANGES[cls.name]["density"]
-        assert all(lo <= s["density"] <= hi for s in specs)
+        types |= {s["shape"]["type"] for s in specs}
+        assert all(DENSITY[0] <= s["density"] <= DENSITY[1] and FRICTION[0] <= s["friction"] <= FRICTION[1] <= 1.0
+                   for s in specs)
         assert len({json.dumps(s["shape"], sort_keys=True) for s in specs}) == 5  # varied instances
+    assert {"box", "cylinder", "sphere", "ellipsoid", "plate", "L", "U", "cup", "bowl", "capsule"} <= types
+    assert SIZE_RANGES  # the catalogue's old training ranges are still there for its own users
     a, _ = training_scene(3, 7)
     b, _ = training_scene(3, 7)
     c, _ = training_scene(3, 7, stream=1)
     assert a == b and a != c
-    assert a.objects[0].name == "cup" and a.name == "train_3_0_7"  # class 7 mod 4, named after it
+    assert a.objects[0].name == TRAINING_SHAPES[7 % len(TRAINING_SHAPES)].name and a.name == "train_3_0_7"
     with pytest.raises(DatasetError, match="unknown object class"):
         training_scene(3, 0, ("teapot",))
 
@@ -120,18 +130,27 @@ def test_config_is_validated() -> None:
 
 def test_shipped_model_loads_and_beats_chance_on_held_out_scenes() -> None:
     model = load_model(SHIPPED_MODEL_PATH)
-    assert model.feature_names == FEATURE_NAMES and len(model.feature_names) == 19
+    assert model.feature_names == feature_names_of(model.feature_set)
     X, y, doc = load_holdout(default_holdout_path(SHIPPED_MODEL_PATH))
     shipped = json.loads(SHIPPED_MODEL_PATH.read_text())
     assert doc["model_sha256"] == shipped["sha256"]  # produced by the same run as the model
-    assert doc["stream"] != 0 and X.shape == (len(y), 19) and 0 < y.sum() < len(y)
+    assert doc["stream"] != 0 and X.shape == (len(y), len(model.feature_names)) and 0 < y.sum() < len(y)
+    assert doc.get("feature_set", "seed") == model.feature_set
     p_good = score(model, X)
-    accuracy = float(np.mean((p_good >= 0.5) == y))
-    chance = max(y.mean(), 1 - y.mean())
-    assert accuracy > chance
-    # ranking: a held grasp outscores a failed one more often than not (ROC AUC > 0.5)
-    auc = np.mean(p_good[y == 1][:, None] > p_good[y == 0][None, :])
-    assert auc > 0.6
+    m = holdout_metrics(p_good, y)
+    assert m["balanced_accuracy"] > 0.5 and m["auc"] > 0.6  # better than chance, and ranks held above failed
+    assert m["brier"] < m["brier_constant"] + 0.02  # not worse than a constant at the held-out base rate
+
+
+def test_evaluate_models_is_reproducible_on_a_tiny_run(tiny: Dataset) -> None:
+    if np.bincount(tiny.y, minlength=2).min() < 2:
+        pytest.fail("the tiny run gave fewer than 2 good or bad labels; pick another SEED")
+    a = evaluate_models(tiny, tiny, seed=0, folds=2)
+    b = evaluate_models(tiny, tiny, seed=0, folds=2)
+    for name in ("seed", "full"):
+        assert a[name]["cv"] == b[name]["cv"]
+        np.testing.assert_array_equal(a[name]["model"].coef, b[name]["model"].coef)
+        assert 0.0 <= a[name]["holdout"]["brier"] <= 1.0
 
 
 def test_cv_table_prints_the_seed_numbers() -> None:

@@ -3,7 +3,14 @@ section 4) exactly as ``stairgrasp train selection`` runs it (``clients/training
 data generator (``clients/training/selection_data.py``), balanced (``Dataset.balanced``), then ``services/selection/model
 .cross_validate``, for the 19 features and for the 22 with contact normals. ``--trials N`` = N training scenes
 (default: training's ``DEFAULT_N_SCENES``); fewer than 8 scenes use a shorter trial budget per object (20
-trials) for CI."""
+trials) for CI.
+
+Beside the seed's protocol (balanced data, the legacy ``cv`` / ``cv_contact_normals`` keys and table), the two
+calibrated models of ``train selection`` (``seed``: 19 features, ``full``: 36) on every labelled sample, as
+``clients/training/selection.evaluate_models`` computes them: nested 10-fold CV (accuracy, balanced accuracy,
+Brier) and, on held-out scenes of another seed stream (``HOLDOUT_STREAM``; 12 scenes, 2 below 8 training
+scenes), accuracy, balanced accuracy, Brier, AUC and the reliability table (``models`` in the JSON), and
+``<out>/selection-cv-reliability.png``: predicted against observed P(good) on the held-out scenes."""
 
 from __future__ import annotations
 
@@ -44,13 +51,21 @@ def _cv_dict(r: Any) -> dict[str, Any]:
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
-    from stairgrasp.clients.training.selection import DEFAULT_N_SCENES
+    from stairgrasp.clients.training.selection import (DEFAULT_N_HOLDOUT, DEFAULT_N_SCENES, HOLDOUT_STREAM,
+                                                       evaluate_models)
     from stairgrasp.clients.training.selection_data import DatasetConfig, generate_selection_dataset
     from stairgrasp.services.selection.model import SelectionError, cross_validate
 
     n = options.trials or DEFAULT_N_SCENES
     config = DatasetConfig() if n >= 8 else DatasetConfig(max_trials=20, max_attempts=80)
     full = generate_selection_dataset(seed=options.seed, n_scenes=n, jobs=options.jobs, config=config)
+    held = generate_selection_dataset(seed=options.seed, n_scenes=DEFAULT_N_HOLDOUT if n >= 8 else 2,
+                                      jobs=options.jobs, config=config, stream=HOLDOUT_STREAM)
+    models: dict[str, Any] = {}
+    if np.bincount(full.y, minlength=2).min() >= 2:
+        for name, r in evaluate_models(full, held, seed=options.seed).items():
+            models[name] = {k: v for k, v in r.items() if k not in ("model", "holdout_p_good")}
+            models[name]["calibration"] = r["model"].calibration
     ds = full.balanced(options.seed)
     counts = np.bincount(ds.y, minlength=2)
     folds = int(min(FOLDS, counts.min()))
@@ -80,11 +95,69 @@ def run(options: BenchOptions) -> dict[str, Any]:
           + ", ".join(f"{c} {v['good']} / {v['bad']}" for c, v in per_class.items())
           + (f".\n\nNo CV: {reason}.\n" if cv is None else ".\n")
           + (f"The shipped model's own CV (its metadata): {shipped}.\n" if shipped else "")
-          + "Goal on this simulator: test accuracy >= 90%.\n")
+          + "Goal on this simulator: test accuracy >= 90%.\n"
+          + _models_markdown(models, len(full), int(full.y.sum()), len(held), int(held.y.sum())))
     result = {"trials": n, "samples": len(ds), "cv": cv, "cv_contact_normals": cv_cn,
               "success_rate": cv["test_accuracy"] if cv else None,
               "lift_rate": None, "per_object": per_class, "per_class": per_class,
               "latency_ms": {"p50": None, "p90": None}, "shipped_model_cv": shipped,
-              "scenes": ds.meta["scenes"], "markdown": md, "strategy": "comparative"}
+              "scenes": ds.meta["scenes"], "markdown": md, "strategy": "comparative",
+              "models": models, "brier": {k: (v.get("holdout") or {}).get("brier") for k, v in models.items()},
+              "holdout_scenes": held.meta["n_scenes"]}
     write_outputs(options, result, per_class, "selection data: share of good labels by class")
+    out = Path(options.out_dir) if options.out_dir else Path("bench-results") / options.suite
+    png = plot_reliability(models, out / "selection-cv-reliability.png")
+    result["files"]["reliability_plot"] = str(png) if png else None
     return result
+
+
+def _models_markdown(models: dict[str, Any], n: int, good: int, n_held: int, good_held: int) -> str:
+    if not models:
+        return "\nNo calibrated models: too few good or bad labels.\n"
+    rows = [f"\n### calibrated models on every labelled sample ({n} samples, {good} good; held out: {n_held}, "
+            f"{good_held} good)\n",
+            "| model | CV acc | CV balanced | CV Brier | held-out acc | held-out balanced | held-out Brier | "
+            "held-out AUC | held-out ECE |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in models.items():
+        cv, h = r.get("cv") or {}, r.get("holdout") or {}
+        brier = f"{h['brier']:.3f}" if h.get("brier") is not None else "-"
+        rows.append(f"| {name} | {pct(cv.get('test_accuracy'))} | {pct(cv.get('balanced_accuracy'))} | "
+                    f"{cv.get('brier', float('nan')):.3f} | {pct(h.get('accuracy'))} | "
+                    f"{pct(h.get('balanced_accuracy'))} | {brier} | {h.get('auc', float('nan')):.3f} | "
+                    f"{(h.get('reliability') or {}).get('ece', float('nan')):.3f} |")
+    return "\n".join(rows) + "\n"
+
+
+def plot_reliability(models: dict[str, Any], path: Path) -> Path | None:
+    """Predicted against observed P(good) on the held-out scenes, one line per model (bins with samples), and
+    the diagonal; None when matplotlib is missing or no model has held-out results."""
+    series = {k: v["holdout"]["reliability"] for k, v in models.items() if v.get("holdout")}
+    if not series:
+        return None
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log.warning("matplotlib is not installed: no reliability plot (pip install matplotlib)")
+        return None
+    fig, ax = plt.subplots(figsize=(5.0, 5.0))
+    ax.plot([0, 1], [0, 1], color="0.6", linestyle="--", label="calibrated")
+    for name, rel in series.items():
+        pts = [(p, o, c) for p, o, c in zip(rel["mean_predicted"], rel["observed"], rel["count"]) if c]
+        ax.plot([p for p, _, _ in pts], [o for _, o, _ in pts], marker="o",
+                label=f"{name} (Brier {models[name]['holdout']['brier']:.3f})")
+        for p_, o, c in pts:
+            ax.annotate(str(c), (p_, o), textcoords="offset points", xytext=(3, -10), fontsize=7)
+    ax.set_xlabel("predicted P(good) (bin mean)")
+    ax.set_ylabel("observed share held")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_title("selection: reliability on held-out scenes")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

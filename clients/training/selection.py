@@ -4,18 +4,18 @@ Seed 000 section 5.4 (300 samples, 10 good + 10 bad per object, logistic regress
 001 section 4 (10-fold cross-validation: 85% test, 90% train accuracy, 14% false positives, 16% false
 negatives). ``train_selection``:
 
-1. generates the labelled candidates of ``n_scenes`` training scenes (``selection_data.generate_selection_dataset``)
-   and balances good and bad globally (``Dataset.balanced``: the seed's set was balanced);
-2. cross-validates (10 folds) the 19 features and the 22 with contact normals, and prints the table beside
-   the seed's numbers;
-3. trains the final model on all the balanced data with the 19 features (the seed left the contact normals
-   out, seed 000 section 6.2) and saves it (``services/selection/model/selection.json`` by default);
-4. generates ``n_holdout`` scenes of an independent stream (never trained on), balanced the same way, reports
-   the model's accuracy on them and writes their features and labels beside the model
-   (``selection_holdout.json``, used by the tests).
-
-The model file has no metadata field (``services.selection.model.save_model``), so the CV numbers and the data
-summary are in docs/training.md and in the printed report.
+1. generates the labelled candidates of ``n_scenes`` training scenes of the procedural training distribution
+   (``selection_data.generate_selection_dataset``, ``shapes.TRAINING_SHAPES``), every labelled trial kept (no
+   balancing: the labels are the search's candidates as they come, so P(good) can mean their frequency), and
+   ``n_holdout`` scenes of an independent stream (never trained on);
+2. for the ``seed`` (19 features) and ``full`` (36) models: calibrated logistic regression
+   (``TrainConfig(calibrate=True)``: C chosen by inner-CV log loss, Platt map on out-of-fold values), nested
+   10-fold CV (accuracy, balanced accuracy, Brier), the final model on all the data, and its held-out accuracy,
+   balanced accuracy, Brier, AUC and reliability; prints the table;
+3. saves the ``--model`` one (``full`` by default, docs/training.md says why), with its CV and held-out numbers
+   as the file's metadata, to ``services/selection/model/selection.json`` by default;
+4. writes the held-out features (of that model's set) and labels beside it (``selection_holdout.json``, used
+   by the tests).
 """
 
 from __future__ import annotations
@@ -33,8 +33,14 @@ from .selection_data import Dataset, DatasetConfig, generate_selection_dataset
 
 __all__ = [
     "DEFAULT_N_HOLDOUT",
+    "DEFAULT_MODEL",
     "DEFAULT_N_SCENES",
     "HOLDOUT_STREAM",
+    "MODELS",
+    "evaluate_models",
+    "fit_and_save",
+    "holdout_metrics",
+    "report_table",
     "SEED_CV",
     "cv_table",
     "default_holdout_path",
@@ -46,8 +52,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DEFAULT_N_SCENES = 48
-"""Training scenes by default: about 300 balanced samples (docs/training.md), a few minutes on 2 cores."""
-DEFAULT_N_HOLDOUT = 8
+"""Training scenes by default (docs/training.md: about 900 labelled trials)."""
+DEFAULT_N_HOLDOUT = 12
+DEFAULT_MODEL = "full"
+"""The model ``train selection`` ships by default (docs/training.md: chosen by the held-out results)."""
 HOLDOUT_STREAM = 1
 SEED_CV = {"test_accuracy": 0.85, "train_accuracy": 0.90, "false_positive_rate": 0.14, "false_negative_rate": 0.16}
 """Seed 001 section 4's 10-fold cross-validation."""
@@ -59,17 +67,20 @@ def default_holdout_path(model_path: Path) -> Path:
     return model_path.with_name(model_path.stem + "_holdout.json")
 
 
-def save_holdout(path: Path, data: Dataset, model_sha256: str) -> None:
-    """Write held-out features (19 columns), labels and classes as JSON (small: about 50 samples)."""
-    doc = {"format": HOLDOUT_FORMAT, "version": 1, "model_sha256": model_sha256,
+def save_holdout(path: Path, data: Dataset, model_sha256: str, feature_set: str = "seed") -> None:
+    """Write held-out features (the model's feature set), labels and classes as JSON (small)."""
+    from stairgrasp.services.selection import feature_names_of
+
+    doc = {"format": HOLDOUT_FORMAT, "version": 2, "model_sha256": model_sha256, "feature_set": feature_set,
            "seed": data.meta["seed"], "stream": data.meta["stream"], "n_scenes": data.meta["n_scenes"],
-           "feature_names": data.meta["feature_names"],
-           "X": np.round(data.X, 9).tolist(), "y": data.y.tolist(), "classes": data.object_classes.tolist()}
+           "feature_names": list(feature_names_of(feature_set)),
+           "X": np.round(data.features(feature_set), 9).tolist(), "y": data.y.tolist(),
+           "classes": data.object_classes.tolist()}
     Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
 
 
 def load_holdout(path: Path) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(X (n, 19), y (n,), the document) from ``save_holdout``'s file."""
+    """(X (n, F), y (n,), the document) from ``save_holdout``'s file."""
     doc = json.loads(Path(path).read_text())
     if doc.get("format") != HOLDOUT_FORMAT:
         raise ValueError(f"{path} is not a selection held-out file (format {doc.get('format')!r})")
@@ -89,57 +100,157 @@ def cv_table(rows: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
-def _summary(name: str, full: Dataset, balanced: Dataset) -> str:
+def _summary(name: str, full: Dataset, balanced: Dataset | None = None) -> str:
     scenes = full.meta["scenes"]
     lines = [f"{name}: {full.meta['n_scenes']} scenes (seed {full.meta['seed']}, stream {full.meta['stream']}), "
              f"{sum(s['trials'] for s in scenes)} simulated trials "
              f"({sum(s['unreachable_pregrasp'] for s in scenes)} candidates with an unreachable pre-grasp skipped); "
-             f"labelled {len(full)} ({int(full.y.sum())} good), balanced {len(balanced)} "
-             f"({int(balanced.y.sum())} good)"]
+             f"labelled {len(full)} ({int(full.y.sum())} good)"
+             + (f", balanced {len(balanced)} ({int(balanced.y.sum())} good)" if balanced is not None else "")]
     for c, (g, b) in full.class_counts().items():
-        gb, bb = balanced.class_counts()[c]
         n = sum(1 for s in scenes if s["class"] == c)
-        lines.append(f"  {c:<6} {n:>3} objects: {g:>3} good {b:>3} bad labelled -> {gb:>3} good {bb:>3} bad kept")
+        lines.append(f"  {c:<9} {n:>3} objects: {g:>3} good {b:>3} bad labelled")
     return "\n".join(lines)
+
+
+MODELS: tuple[str, ...] = ("seed", "full")
+"""The models ``train selection --model`` builds: ``seed`` = seed 001's 19 features, ``full`` = 22 + the object
+features (``services/selection/object_features.py``); both calibrated (``TrainConfig(calibrate=True)``)."""
+
+def _calibrated() -> object:
+    from stairgrasp.services.selection import TrainConfig
+
+    return TrainConfig(calibrate=True)
+
+
+def holdout_metrics(p_good: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[str, object]:
+    """Accuracy (threshold 0.5), balanced accuracy, Brier score, ROC AUC and the reliability table of
+    probabilities (n,) on labels (n,)."""
+    from stairgrasp.services.selection import brier_score, reliability
+
+    p_good, y = np.asarray(p_good, float), np.asarray(y, int)
+    pred = p_good >= 0.5
+    tpr = float(np.mean(pred[y == 1])) if np.any(y == 1) else float("nan")
+    tnr = float(np.mean(~pred[y == 0])) if np.any(y == 0) else float("nan")
+    rel = reliability(p_good, y, bins)
+    pos, neg = p_good[y == 1], p_good[y == 0]
+    auc = float(np.mean((pos[:, None] > neg[None, :]) + 0.5 * (pos[:, None] == neg[None, :]))) \
+        if len(pos) and len(neg) else float("nan")
+    return {"samples": int(len(y)), "good": int(y.sum()), "accuracy": float(np.mean(pred == y)),
+            "balanced_accuracy": 0.5 * (tpr + tnr), "majority_rate": float(max(y.mean(), 1 - y.mean())),
+            "brier": brier_score(p_good, y), "brier_constant": float(y.mean() * (1 - y.mean())),
+            "auc": auc, "mean_p_good": float(p_good.mean()), "good_rate": float(y.mean()),
+            "reliability": {"edges": rel.edges.tolist(), "count": rel.count.tolist(),
+                            "mean_predicted": [None if np.isnan(v) else float(v) for v in rel.mean_predicted],
+                            "observed": [None if np.isnan(v) else float(v) for v in rel.observed],
+                            "ece": rel.ece}}
+
+
+def _cv_dict(cv: object) -> dict[str, object]:
+    return {k: float(getattr(cv, k)) for k in ("test_accuracy", "train_accuracy", "false_positive_rate",
+                                               "false_negative_rate", "brier", "balanced_accuracy")} | {
+        "folds": int(cv.folds), "fold_test_accuracy": [float(a) for a in cv.fold_test_accuracy]}  # type: ignore
+
+
+def evaluate_models(data: Dataset, held: Dataset | None, seed: int = 0, folds: int = 10,
+                    models: tuple[str, ...] = MODELS) -> dict[str, dict[str, object]]:
+    """For each feature set of ``models``: calibrated 10-fold CV on ``data`` (nested: every fold picks its C and
+    Platt map), the final model on all of ``data``, and its metrics on ``held`` (None: skipped). Returns name ->
+    {"cv", "cv_oof" (out-of-fold metrics incl. reliability), "model" (SelectionModel), "holdout",
+    "holdout_p_good"}."""
+    from stairgrasp.services.selection import cross_validate, feature_names_of, score, train
+
+    out: dict[str, dict[str, object]] = {}
+    config = _calibrated()
+    k = int(min(folds, np.bincount(data.y, minlength=2).min()))
+    for name in models:
+        X = data.features(name)
+        entry: dict[str, object] = {}
+        if k >= 2:
+            cv = cross_validate(X, data.y, folds=k, seed=seed, config=config)  # type: ignore[arg-type]
+            entry["cv"] = _cv_dict(cv)
+            entry["cv_oof"] = holdout_metrics(cv.oof_p_good, data.y)
+        model = train(X, data.y, seed=seed, feature_names=feature_names_of(name), config=config,  # type: ignore
+                      feature_set=name)
+        entry["model"] = model
+        if held is not None and len(held):
+            p = score(model, held.features(name))
+            entry["holdout"] = holdout_metrics(p, held.y)
+            entry["holdout_p_good"] = p
+        out[name] = entry
+    return out
+
+
+def report_table(results: dict[str, dict[str, object]]) -> str:
+    """The CV / held-out table of ``evaluate_models``'s results."""
+    head = (f"{'model':<8}{'CV acc':>8}{'CV bal':>8}{'CV Brier':>9}{'held acc':>9}{'held bal':>9}"
+            f"{'held Brier':>11}{'held AUC':>9}{'held ECE':>9}")
+    lines = [head, "-" * len(head)]
+    for name, r in results.items():
+        cv, h = r.get("cv") or {}, r.get("holdout") or {}
+
+        def f(d: dict, key: str, fmt: str) -> str:
+            v = d.get(key)
+            return format(v, fmt) if isinstance(v, float) and np.isfinite(v) else "-"
+        lines.append(f"{name:<8}{f(cv, 'test_accuracy', '.1%'):>8}{f(cv, 'balanced_accuracy', '.1%'):>8}"
+                     f"{f(cv, 'brier', '.3f'):>9}{f(h, 'accuracy', '.1%'):>9}{f(h, 'balanced_accuracy', '.1%'):>9}"
+                     f"{f(h, 'brier', '.3f'):>11}{f(h, 'auc', '.3f'):>9}"
+                     f"{f(h.get('reliability', {}), 'ece', '.3f'):>9}")  # type: ignore[arg-type]
+    return "\n".join(lines)
+
+
+def fit_and_save(full: Dataset, held_full: Dataset | None, out: Path, seed: int, model: str, report: TextIO,
+                 holdout_out: Path | None = None) -> dict[str, dict[str, object]]:
+    """Steps 2-4 of the module docstring on generated data: evaluate both models, save ``model``'s (its file
+    carries the CV and held-out numbers as metadata) and its held-out set. Returns ``evaluate_models``'s
+    results."""
+    from stairgrasp.services.selection import save_model, train
+
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+    results = evaluate_models(full, held_full, seed)
+    print("\ncalibrated logistic models, 10-fold CV on the training data and the held-out scenes:", file=report)
+    print(report_table(results), file=report)
+    chosen = results[model]
+    meta = {"seed": int(seed), "n_scenes": int(full.meta["n_scenes"]), "samples": int(len(full)),
+            "good": int(full.y.sum()), "trials": int(sum(s["trials"] for s in full.meta["scenes"])),
+            "classes": list(full.meta["config"]["classes"]),
+            "cv": chosen.get("cv"), "holdout": {k: v for k, v in (chosen.get("holdout") or {}).items()
+                                                if k != "reliability"} or None}
+    final = train(full.features(model), full.y, seed=seed, feature_names=chosen["model"].feature_names,  # type: ignore
+                  config=_calibrated(), feature_set=model, metadata=meta)  # type: ignore[arg-type]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    digest = save_model(final, out)
+    print(f"\nfinal model: {model} ({len(final.feature_names)} features), trained on all {len(full)} samples, "
+          f"C = {final.calibration['C'] if final.calibration else '-'}, Platt (a, b) = "
+          f"{(round(final.calibration['a'], 3), round(final.calibration['b'], 3)) if final.calibration else '-'}"
+          f" -> {out}", file=report)
+    if held_full is not None:
+        path = holdout_out if holdout_out is not None else default_holdout_path(out)
+        save_holdout(path, held_full, digest, model)
+        print(f"held-out features and labels -> {path}", file=report)
+    return results
 
 
 def train_selection(out: Path | None = None, seed: int = 0, n_scenes: int | None = None, jobs: int = 1,
                     report: TextIO = sys.stdout, *, n_holdout: int = DEFAULT_N_HOLDOUT,
-                    holdout_out: Path | None = None, config: DatasetConfig = DatasetConfig()) -> Path:
+                    holdout_out: Path | None = None, config: DatasetConfig = DatasetConfig(),
+                    model: str = DEFAULT_MODEL) -> Path:
     """Generate, cross-validate, train and save the selection model (module docstring). Returns the model
-    path. ``report`` receives the CV table, the data summary and the held-out accuracy; ``n_holdout = 0``
+    path. ``report`` receives the data summary, the CV / held-out table of both models; ``n_holdout = 0``
     skips the held-out set."""
-    from stairgrasp.services.selection import FEATURE_NAMES, cross_validate, save_model, score, train
     from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
 
     out = Path(out) if out is not None else SHIPPED_MODEL_PATH
     n_scenes = DEFAULT_N_SCENES if n_scenes is None else int(n_scenes)
     t0 = time.perf_counter()
     full = generate_selection_dataset(seed, n_scenes, jobs, config)
-    data = full.balanced(seed)
-    t_gen = time.perf_counter() - t0
-    print(_summary("training data", full, data), file=report)
-    print(f"generated in {t_gen:.0f} s with {jobs} job(s)", file=report)
-    cv = {"19 features": cross_validate(data.X, data.y, folds=10, seed=seed),
-          "22 (with contact normals)": cross_validate(data.X_cn, data.y, folds=10, seed=seed)}
-    print("\n10-fold cross-validation (balanced data):", file=report)
-    print(cv_table(cv), file=report)
-    model = train(data.X, data.y, seed=seed, feature_names=FEATURE_NAMES)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    digest = save_model(model, out)
-    print(f"\nfinal model: 19 features, trained on all {len(data)} balanced samples -> {out}", file=report)
+    print(_summary("training data", full), file=report)
+    print(f"generated in {time.perf_counter() - t0:.0f} s with {jobs} job(s)", file=report)
+    held_full = None
     if n_holdout > 0:
-        t1 = time.perf_counter()
         held_full = generate_selection_dataset(seed, n_holdout, jobs, config, stream=HOLDOUT_STREAM)
-        held = held_full.balanced(seed)
-        print("\n" + _summary("held-out data", held_full, held), file=report)
-        if len(held):
-            acc = float(np.mean((score(model, held.X) >= 0.5) == held.y))
-            print(f"held-out accuracy of the final model: {acc:.1%} on {len(held)} samples "
-                  f"(chance {max(held.y.mean(), 1 - held.y.mean()):.1%}), {time.perf_counter() - t1:.0f} s",
-                  file=report)
-        path = holdout_out if holdout_out is not None else default_holdout_path(out)
-        save_holdout(path, held, digest)
-        print(f"held-out features and labels -> {path}", file=report)
+        print("\n" + _summary("held-out data", held_full), file=report)
+    fit_and_save(full, held_full, out, seed, model, report, holdout_out)
     log.info("selection model written to %s in %.0f s", out, time.perf_counter() - t0)
     return out

@@ -2,29 +2,32 @@
 
 One scene per training object, on the simulated STAIR 2 (``adapters.stair2``):
 
-1. the object: its class cycles plate, bowl, rectangular block, cylindrical cup (scene index mod 4; seed 001
-   section 4 trained on these four classes, seed 000 section 5.4 on the first three), its size, proportions,
-   density and friction drawn from ``catalogue.SIZE_RANGES`` (every scene is a new instance; the catalogue's
-   ``TRAINING_CLASSES``), placed at a random pose in the ``table_box`` scene's region;
+1. the object: its class cycles the procedural training shapes of ``clients/training/shapes.py`` (boxes,
+   cylinders, spheres, cups, rods, ellipsoids, L and U bars, slabs, bowls, discs; scene index mod 11), its
+   size, density and friction drawn from that module's broad ranges (every scene is a new instance; never a
+   benchmark class or range), placed at a random pose in the ``table_box`` scene's region;
 2. ``SimWorld`` capture -> ``perceive`` -> occupancy -> ``expand`` (mode ``full``, as the services run them:
    ``clients/simloop.py``) -> candidates;
 3. candidates are tried in a seeded order stratified over the grasp points (a round robin over the points,
    each point's candidates shuffled), each as a fast trial from the same reset (same scene, same seed;
    ``simloop.try_candidates``);
-   trials stop once the object has ``good_per_object`` good and ``bad_per_object`` bad labels (10 + 10, seed
-   000 section 5.4), after ``max_trials`` (60) simulated trials, or after ``give_up_after`` (30) with no good
-   one;
+   trials stop once the object has ``good_per_object`` good and ``bad_per_object`` bad labels, after
+   ``max_trials`` (20) simulated trials, or after ``give_up_after`` (12) with no good one. The defaults keep
+   every labelled trial (20 + 20 caps, 20 trials): the labels are then a sample of the search's candidates
+   as they come, so a calibrated P(good) is their frequency (seed 000 section 5.4 kept 10 + 10 per object;
+   ``Dataset.balanced`` still gives that balanced protocol);
 4. label rule: ``held`` (still held after the lift and the shake) -> 1; a trial that simulated and did not hold
    (failure ``close``, ``lift`` or ``shake``) -> 0; a candidate whose pre-grasp the trial cannot reach within
    the joint limits (failure ``pregrasp``: nothing was simulated, the grasp was never tried) gets no label and
    is counted in the scene summary instead;
 5. features: on the perceived cloud exactly as the selection service computes them (the cloud and the
    openings through float32 as on the wire, ``HandGeometry.from_hand`` of the robot description's hand):
-   the 19 seed 001 features, and the 22 with the contact normals (seed 000 section 5.3.4).
+   the 19 seed 001 features, the 22 with the contact normals (seed 000 section 5.3.4), and the ``full``
+   set (22 + the object features, with perception's per-point segment labels as the ``ScoreRequest`` carries
+   them).
 
-Objects are balanced to at most 10 good and 10 bad each, or as many as their trials gave: a plate lying flat on
-the table cannot be lifted by the BarrettHand in this simulation, so plates contribute bad examples only
-(docs/training.md lists the yields per class); ``Dataset.balanced`` then balances good and bad globally.
+Some classes (flat discs and slabs, heavy instances) give bad examples only (docs/training.md lists the yields
+per class); ``Dataset.balanced`` balances good and bad globally when a balanced set is wanted.
 Scenes run in worker processes (``multiprocessing`` with spawn, each worker builds its own world and robot
 model) and are merged in scene order, so a seed gives the same dataset for any number of jobs.
 """
@@ -38,8 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from stairgrasp.clients.catalogue import TRAINING_CLASSES, class_named, stream_scene
+from stairgrasp.clients.catalogue import class_named, stream_scene
 from stairgrasp.clients.simloop import stratified_order, wire_features
+from stairgrasp.clients.training.shapes import TRAINING_SHAPES
 
 __all__ = [
     "CLASSES",
@@ -54,9 +58,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-CLASSES: tuple[str, ...] = tuple(c.name for c in TRAINING_CLASSES)
-"""Training classes (the catalogue's ``TRAINING_CLASSES``), cycled by scene index (seed 001 section 4: plates,
-bowls, cylindrical cups, wooden blocks)."""
+CLASSES: tuple[str, ...] = tuple(c.name for c in TRAINING_SHAPES)
+"""Training classes (``shapes.TRAINING_SHAPES``), cycled by scene index."""
 
 _TRAIN_STREAM = 0  # seed-sequence branch of the training scenes; held-out sets use others
 _TRIAL_LABELLED = ("close", "lift", "shake")
@@ -81,11 +84,11 @@ class DatasetConfig:
         fast: fast trials (the arm placed at the pre-grasp) or full ones.
     """
 
-    good_per_object: int = 10
-    bad_per_object: int = 10
-    max_trials: int = 60
-    max_attempts: int = 200
-    give_up_after: int = 30
+    good_per_object: int = 20
+    bad_per_object: int = 20
+    max_trials: int = 20
+    max_attempts: int = 80
+    give_up_after: int = 12
     search_mode: str = "full"
     classes: tuple[str, ...] = CLASSES
     fast: bool = True
@@ -107,7 +110,8 @@ class SceneSamples:
     """The labelled candidates of one scene.
 
     Attributes:
-        X: (k, 19) features; X_cn: (k, 22) with contact normals; y: (k,) 0/1 labels (``held``).
+        X: (k, 19) features; X_cn: (k, 22) with contact normals; X_full: (k, 36) the ``full`` set;
+        y: (k,) 0/1 labels (``held``).
         T_world_palm: (k, 4, 4) the candidates' palm poses; q_arm: (k, 7) their arm joints [rad];
         spreads: (k,) spread names; openings: (k,) (the grasps, to replay a trial).
         summary: counts (candidates, attempts, trials, unreachable pre-grasps, held, lifted, kept) and the
@@ -122,6 +126,7 @@ class SceneSamples:
     spreads: tuple[str, ...]
     openings: np.ndarray
     summary: dict[str, Any]
+    X_full: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,7 +134,8 @@ class Dataset:
     """Merged samples of all scenes, in scene order.
 
     Attributes:
-        X: (M, 19) features (``FEATURE_NAMES``); X_cn: (M, 22) the same plus the contact normals.
+        X: (M, 19) features (``FEATURE_NAMES``); X_cn: (M, 22) the same plus the contact normals;
+        X_full: (M, 36) the ``full`` feature set (None in hand-made datasets: then ``features`` refuses it).
         y: (M,) labels, 1 = held.
         object_ids, scene_ids: (M,) the object and scene of each sample (one object per scene: equal).
         object_classes: (M,) class names.
@@ -143,15 +149,25 @@ class Dataset:
     scene_ids: np.ndarray
     object_classes: np.ndarray
     meta: dict[str, Any] = field(compare=False)
+    X_full: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.y)
+
+    def features(self, feature_set: str) -> np.ndarray:
+        """The columns of a named feature set (``seed``, ``seed+cn``, ``full``)."""
+        table = {"seed": self.X, "seed+cn": self.X_cn, "full": self.X_full}
+        if table.get(feature_set) is None:
+            raise DatasetError(f"this dataset has no {feature_set!r} features; it has "
+                               f"{[k for k, v in table.items() if v is not None]}")
+        return table[feature_set]
 
     def subset(self, index: np.ndarray) -> Dataset:
         """The samples at ``index`` (in that order); ``meta`` is shared."""
         index = np.asarray(index, dtype=np.intp)
         return Dataset(self.X[index], self.X_cn[index], self.y[index], self.object_ids[index],
-                       self.scene_ids[index], self.object_classes[index], self.meta)
+                       self.scene_ids[index], self.object_classes[index], self.meta,
+                       None if self.X_full is None else self.X_full[index])
 
     def balanced(self, seed: int = 0) -> Dataset:
         """Equal numbers of good and bad samples: every sample of the minority label, and as many of the
@@ -187,7 +203,7 @@ def training_scene(seed: int, index: int, classes: tuple[str, ...] = CLASSES,
     """Scene ``index`` of a seed's stream: (``Scene`` with one object of class ``classes[index % len]``, world
     seed). The table and the placement region are the ``table_box`` scene's (``catalogue.stream_scene``)."""
     try:
-        family = tuple(class_named(TRAINING_CLASSES, c) for c in classes)
+        family = tuple(class_named(TRAINING_SHAPES, c) for c in classes)
     except ValueError as e:
         raise DatasetError(str(e)) from None
     return stream_scene(seed, stream, index, family, f"train_{seed}_{stream}_{index}")
@@ -215,8 +231,10 @@ def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig()
             log.warning("scene %d: perception failed: %s", index, e)
             summary["error"] = f"perception: {e}"
             cloud, n_points, cands = np.zeros((0, 3), np.float32), 0, ()
+            segment_labels = np.zeros(0, np.int32)
         else:
             cloud, n_points = view.cloud, len(view.perception.grasp_points)
+            segment_labels = np.asarray(view.perception.point_segment, np.int32)  # as the Scene carries them
             cands = candidates(view, robot, config.search_mode)
         order = stratified_order(np.array([c.point_index for c in cands], dtype=int),
                                  np.random.default_rng(world_seed))
@@ -251,12 +269,26 @@ def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig()
     q_arm = np.array([cands[k].q_arm for k in chosen], dtype=np.float64).reshape(len(chosen), n_arm)
     X = wire_features(cloud, T, openings, robot.hand, contact_normals=False)
     X_cn = wire_features(cloud, T, openings, robot.hand, contact_normals=True)
+    X_full = _full_features(cloud, segment_labels, T, openings, robot.hand)
     summary.update(grasp_points=n_points, candidates=len(cands), attempts=attempts, unreachable_pregrasp=unreachable,
                    trials=trials, lifted=lifted, good=n_good, bad=n_bad)
     log.info("scene %d (%s): %d candidates, %d trials (%d unreachable pre-grasps skipped), %d good + %d bad",
              index, summary["class"], len(cands), trials, unreachable, n_good, n_bad)
     return SceneSamples(X, X_cn, np.array(labels, dtype=np.int64), T, q_arm,
-                        tuple(cands[k].spread for k in chosen), openings, summary)
+                        tuple(cands[k].spread for k in chosen), openings, summary, X_full)
+
+
+def _full_features(cloud: np.ndarray, labels: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray,
+                   hand: Any) -> np.ndarray:
+    """The ``full`` feature set as the selection service computes it from a ``ScoreRequest`` (the cloud and the
+    openings through float32, the palm poses float64, the int32 segment labels). Shape (k, 36)."""
+    from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+    from stairgrasp.services.selection import CloudIndex, compute_features, feature_set_config
+
+    return compute_features(CloudIndex(np.asarray(cloud, np.float32).astype(np.float64)),
+                            np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4), HandGeometry.from_hand(hand),
+                            feature_set_config("full"), openings=np.asarray(openings, np.float32).astype(np.float64),
+                            labels=np.asarray(labels, np.int32))
 
 
 def _scene_job(args: tuple[int, int, DatasetConfig, int]) -> SceneSamples:
@@ -269,7 +301,7 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
     """The labelled dataset of ``n_scenes`` scenes of a seed (module docstring); ``jobs`` worker processes
     (spawned). The same (seed, n_scenes, config, stream) gives the same dataset for any ``jobs``. ``stream``
     picks an independent family of scenes (0 = training; held-out sets use another)."""
-    from stairgrasp.services.selection import FEATURE_NAMES, FeatureConfig, feature_names
+    from stairgrasp.services.selection import FEATURE_NAMES, FeatureConfig, feature_names, feature_set_config
 
     if n_scenes < 1:
         raise DatasetError(f"n_scenes must be >= 1, got {n_scenes}")
@@ -293,6 +325,7 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
                    "search_mode": config.search_mode, "classes": list(config.classes), "fast": config.fast},
         "feature_names": list(FEATURE_NAMES),
         "feature_names_cn": list(feature_names(FeatureConfig(contact_normals=True))),
+        "feature_names_full": list(feature_names(feature_set_config("full"))),
         "scenes": [p.summary for p in parts],
     }
     return Dataset(
@@ -300,4 +333,5 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
         X_cn=np.concatenate([p.X_cn for p in parts]).reshape(-1, len(FEATURE_NAMES) + 3),
         y=np.concatenate([p.y for p in parts]).astype(np.int64),
         object_ids=ids, scene_ids=ids.copy(), object_classes=classes, meta=meta,
+        X_full=np.concatenate([p.X_full for p in parts]).reshape(-1, len(meta["feature_names_full"])),
     )

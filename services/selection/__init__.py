@@ -3,31 +3,39 @@ or the random baseline (seeds 000 ch. 5, 001). Candidates come from search (``ro
 hand numbers from ``robot_model.hand_geometry``. Pure numpy cores; no Zenoh, pydantic or Rerun."""
 
 from .errors import SelectionError
-from .features import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, CloudIndex, FeatureConfig, compute_features,
-                       feature_names)
+from .calibration import Reliability, brier_score, reliability
+from .features import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, FEATURE_SETS, OBJECT_FEATURE_NAMES, CloudIndex,
+                       FeatureConfig, compute_features, feature_names, feature_set_config)
 from .model import (MODEL_FORMAT, MODEL_VERSION, CrossValidation, SelectionModel, TrainConfig, cross_validate,
-                    load_model, save_model, score, train)
+                    feature_names_of, load_model, save_model, score, train)
 from .ranking import RANKERS, RankerName, random_choice, random_ranking, ranking_by_score
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
     "FEATURE_NAMES",
+    "FEATURE_SETS",
     "MODEL_FORMAT",
     "MODEL_VERSION",
+    "OBJECT_FEATURE_NAMES",
     "RANKERS",
     "CloudIndex",
     "CrossValidation",
     "FeatureConfig",
     "RankerName",
+    "Reliability",
     "SelectionError",
     "SelectionModel",
     "TrainConfig",
+    "brier_score",
     "compute_features",
     "cross_validate",
     "feature_names",
+    "feature_names_of",
+    "feature_set_config",
     "load_model",
     "random_choice",
     "random_ranking",
+    "reliability",
     "ranking_by_score",
     "save_model",
     "score",
