@@ -179,3 +179,15 @@ def test_contact_softness_is_validated() -> None:
                            ({"stiffness": 3}, "unknown field")):
         with pytest.raises(SceneError, match=match):
             scene_from_dict(scene_document("t", [{**box, "contact": contact}]))
+
+
+def test_a_corner_up_tri_corner_rests_on_its_three_bar_ends() -> None:
+    from stairgrasp.clients.catalogue import UPRIGHT_TRI_CORNER
+
+    tri = {"type": "tri_corner", "length": 0.16, "width": 0.04, "thickness": 0.035}
+    with _one(tri, {"x": 0.6, "y": 0.0, "yaw": 0.2, **UPRIGHT_TRI_CORNER}, density=600.0) as w:
+        w.step(500)
+        T = w.object_poses()["target"]
+        assert T[2, 2] > 0.99  # still standing as placed (its object frame's z up)
+        assert w.object_lowest_z()[0] - w.table_top_z == pytest.approx(0.0, abs=0.003)
+        assert np.linalg.norm(w.data.cvel[w._obj_body[0]]) < 1e-2
