@@ -12,7 +12,7 @@ negatives). ``train_selection``:
    (``TrainConfig(calibrate=True)``: C chosen by inner-CV log loss, Platt map on out-of-fold values), nested
    10-fold CV (accuracy, balanced accuracy, Brier), the final model on all the data, and its held-out accuracy,
    balanced accuracy, Brier, AUC and reliability; prints the table;
-3. saves the ``--model`` one (``full`` by default, docs/training.md says why), with its CV and held-out numbers
+3. saves the ``--model`` one (``seed`` by default, docs/training.md says why), with its CV and held-out numbers
    as the file's metadata, to ``services/selection/model/selection.json`` by default;
 4. writes the held-out features (of that model's set) and labels beside it (``selection_holdout.json``, used
    by the tests).
@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 DEFAULT_N_SCENES = 48
 """Training scenes by default (docs/training.md: about 900 labelled trials)."""
 DEFAULT_N_HOLDOUT = 12
-DEFAULT_MODEL = "full"
+DEFAULT_MODEL = "seed"
 """The model ``train selection`` ships by default (docs/training.md: chosen by the held-out results)."""
 HOLDOUT_STREAM = 1
 SEED_CV = {"test_accuracy": 0.85, "train_accuracy": 0.90, "false_positive_rate": 0.14, "false_negative_rate": 0.16}
