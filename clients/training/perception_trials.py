@@ -75,7 +75,7 @@ PERCEPTION_TRIAL_CLASSES: tuple[ObjectClass, ...] = (
     class_named(TRAINING_CLASSES, "plate"),
     ObjectClass("bar", "-", _bar),
     class_named(TRAINING_CLASSES, "bowl"),
-    ObjectClass("wide block", "-", _wide_block),
+    ObjectClass("wide_block", "-", _wide_block),
 )
 """The trial scenes' classes, cycled by scene index; none is a perception-precision test class."""
 
