@@ -424,12 +424,14 @@ def train_on_trials(dataset, C: float = TRIAL_C, seed: int = 0, metadata: dict |
 
 
 def rebuild_shipped_model(
-    out: str | Path | None = None, seed: int = 0, n_scenes: int = 48, config: PerceptionConfig = PerceptionConfig(),
-    jobs: int = 1, labels: str = "trials", trial_config=None,
+    out: str | Path | None = None, seed: int = 0, n_scenes: int = 60, config: PerceptionConfig = PerceptionConfig(),
+    jobs: int = 1, labels: str = "proxy", trial_config=None,
 ) -> GraspPointModel:
-    """Regenerate the shipped model deterministically (same seed, same bytes, any ``jobs``) and write it to
-    ``out`` (default: the shipped path). ``labels``: ``trials`` (simulated trials, ``perception_trials``:
-    ``n_scenes`` scenes) or ``proxy`` (``graspable_proxy`` on ``n_scenes`` synthetic scenes). Returns the model."""
+    """Regenerate a model deterministically (same seed, same bytes, any ``jobs``) and write it to ``out``
+    (default: the shipped path). ``labels``: ``proxy`` (``graspable_proxy`` on ``n_scenes`` synthetic scenes:
+    the shipped model, with the default arguments) or ``trials`` (simulated trials, ``perception_trials``, on
+    ``n_scenes`` scenes; give ``config`` the features, e.g. ``FeatureConfig(patch_half_widths=(1, 3, 7, 15),
+    shape=True)``; measured and not shipped, docs/training.md). Returns the model."""
     if labels == "trials":
         from .perception_trials import TrialLabelConfig, generate_trial_dataset
 
