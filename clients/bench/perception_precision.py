@@ -14,12 +14,13 @@ of classes the grasp-point classifier never saw, the catalogue's ``NOVEL_CLASSES
   without counting (a planner would fall back past them), at most 10 attempts per point; a point without any
   candidate counts as not held (``clients/training/perception_trials.point_outcomes``, the rule that labels the
 grasp-point model's training data). ``--perception-model F`` scores the same frames with another grasp-point
-model file (its feature set taken from its feature names) instead of the shipped one.
+model file (its feature set taken from its feature names) instead of the shipped one; ``--nms-radius R`` [m]
+spaces the grasp points R apart instead of perception's 2.5 cm.
 
 Precision = held points / points, over all scenes. Numbers only; nothing is asserted.
 
     stairgrasp bench perception-precision [--scenes 12] [--jobs 2] [--seed 0] [--tries 3] [--selection-model F]
-        [--perception-model F]
+        [--perception-model F] [--nms-radius R]
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ log = logging.getLogger(__name__)
 BENCH_STREAM = 7  # seed-sequence branch of these scenes (training uses 0, the selection held-out set 1)
 OPTIONS = (SuiteOption("--scenes", int, 12, "held-out scenes"),
            SuiteOption("--tries", int, 3, "simulated trials per point (best by score)"),
-           SuiteOption("--perception-model", str, "", "grasp-point model file (default: the shipped one)"))
+           SuiteOption("--perception-model", str, "", "grasp-point model file (default: the shipped one)"),
+           SuiteOption("--nms-radius", float, 0.0, "grasp points' NMS radius [m] (0: perception's default)"))
 
 
 @dataclass(frozen=True)
@@ -66,13 +68,13 @@ def bench_scene(seed: int, index: int) -> tuple[Any, int, str]:
     return scene, world_seed, NOVEL_CLASSES[index % len(NOVEL_CLASSES)].name
 
 
-def run_scene(args: tuple[int, int, str, str, PrecisionConfig]) -> dict[str, Any]:
+def run_scene(args: tuple[int, int, str, str, float, PrecisionConfig]) -> dict[str, Any]:
     """Both point sets of one held-out scene."""
-    seed, index, model_path, perception_model_path, config = args
+    seed, index, model_path, perception_model_path, nms_radius, config = args
     from stairgrasp.adapters.stair2.world import SimWorld
     from stairgrasp.clients.simloop import capture
     from stairgrasp.clients.training.perception_trials import point_outcomes
-    from stairgrasp.services.perception import FeatureConfig, PerceptionConfig, perceive
+    from stairgrasp.services.perception import ClassifierConfig, FeatureConfig, PerceptionConfig, default_model, perceive
     from stairgrasp.services.perception import load_model as load_point_model
     from stairgrasp.services.selection import load_model
 
@@ -82,10 +84,13 @@ def run_scene(args: tuple[int, int, str, str, PrecisionConfig]) -> dict[str, Any
         view = capture(world)
         result = view.perception
         grasp_points = result.grasp_points
-        if perception_model_path:  # another grasp-point model on the same frame (the reset re-seeds its noise)
-            point_model = load_point_model(perception_model_path)
+        if perception_model_path or nms_radius > 0.0:  # another model or NMS radius on the same frame (the reset
+            # re-seeds the camera noise)
+            point_model = load_point_model(perception_model_path) if perception_model_path else default_model()
             world.reset(seed=world_seed)
-            config_p = PerceptionConfig(features=FeatureConfig.for_names(point_model.feature_names))
+            classifier = ClassifierConfig(nms_radius=nms_radius) if nms_radius > 0.0 else ClassifierConfig()
+            config_p = PerceptionConfig(features=FeatureConfig.for_names(point_model.feature_names),
+                                        classifier=classifier)
             grasp_points = perceive(world.capture(), config_p, model=point_model).grasp_points
         top = np.asarray(grasp_points.points_world)[: config.n_points]
         labels = np.asarray(result.point_segment)
@@ -126,7 +131,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     model_path = options.selection_model or str(SHIPPED_MODEL_PATH)
     t0 = time.perf_counter()
     perception_model = options.param("perception_model")
-    tasks = [(seed, i, model_path, perception_model, config) for i in range(n_scenes)]
+    nms_radius = float(options.param("nms_radius"))
+    tasks = [(seed, i, model_path, perception_model, nms_radius, config) for i in range(n_scenes)]
     if jobs <= 1:
         rows = [run_scene(t) for t in tasks]
     else:
@@ -135,7 +141,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     classes = [c.name for c in NOVEL_CLASSES]
     lines = [f"command: stairgrasp bench perception-precision --scenes {n_scenes} --jobs {jobs} --seed {seed} "
-             f"--tries {config.tries}" + (f" --perception-model {perception_model}" if perception_model else ""),
+             f"--tries {config.tries}" + (f" --perception-model {perception_model}" if perception_model else "")
+             + (f" --nms-radius {nms_radius}" if nms_radius > 0.0 else ""),
              f"{n_scenes} held-out scenes ({', '.join(classes)} cycled), {wall:.0f} s wall with {jobs} job(s)"]
     sets: dict[str, Any] = {}
     for name in ("perceive", "uniform"):
