@@ -346,13 +346,20 @@ class _Trial:
     def hold(self, seconds: float) -> None:
         self.physics(int(round(seconds / self.dt)))
 
-    def follow(self, traj: JointTrajectory) -> None:
+    def follow(self, traj: JointTrajectory, guarded: bool = False) -> str | None:
+        """Follow ``traj`` with the servos. ``guarded``: stop at the first palm or knuckle contact, the reference
+        then held where the arm is; returns the name of the geom touched, or None when the end was reached."""
         steps = int(math.ceil(float(traj.times[-1]) / self.dt))
         k = 0
         while k < steps:
             self.q_ref = np.clip(traj.sample((k + self.cfg.control_every) * self.dt), self.kin.lo, self.kin.hi)
             self.physics(self.cfg.control_every)
             k += self.cfg.control_every
+            touched = self.palm_side_contact() if guarded else None
+            if touched is not None:
+                self.q_ref = self.w.q_arm()
+                return touched
+        return None
 
     def palm_side_contact(self) -> str | None:
         """The name of a geom (not of the hand) that the palm or a knuckle touches now, else None."""
@@ -361,21 +368,6 @@ class _Trial:
             for mine, other in ((a, b), (b, a)):
                 if self._palm_side[mine] and not self._hand_mask[other]:
                     return self._geom_names[other] or f"geom {other}"
-        return None
-
-    def guarded(self, traj: JointTrajectory) -> str | None:
-        """Follow ``traj`` with the servos, stopping at the first palm or knuckle contact: the reference is
-        then held where the arm is. Returns the name of the geom touched, or None when the end was reached."""
-        steps = int(math.ceil(float(traj.times[-1]) / self.dt))
-        k = 0
-        while k < steps:
-            self.q_ref = np.clip(traj.sample((k + self.cfg.control_every) * self.dt), self.kin.lo, self.kin.hi)
-            self.physics(self.cfg.control_every)
-            k += self.cfg.control_every
-            touched = self.palm_side_contact()
-            if touched is not None:
-                self.q_ref = self.w.q_arm()
-                return touched
         return None
 
     def move_palm(self, target_at: Callable[[float], np.ndarray], duration: float, q_posture: np.ndarray | None) -> None:
@@ -526,7 +518,7 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
     tr.record()
     tr.q_ref = world.q_arm() if traj is not None else tr.q_ref
     waypoints = np.vstack((tr.q_ref[None, :], approach))
-    touched = tr.guarded(_timed(kin, waypoints, cfg.approach_speed))
+    touched = tr.follow(_timed(kin, waypoints, cfg.approach_speed), guarded=True)
     if touched is None:
         tr.hold(0.05)
         touched = tr.palm_side_contact()
