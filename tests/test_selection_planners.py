@@ -6,29 +6,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import stairgrasp.services.selection as selection
-from stairgrasp.services.selection import (RANKERS, SelectionError, random_choice, random_ranking,
-                                           ranking_by_score)
-
-
-def test_all_names_resolve() -> None:
-    for name in selection.__all__:
-        assert getattr(selection, name) is not None
-    assert RANKERS == ("model", "random")
+from stairgrasp.services.selection import RANKERS, SelectionError, random_ranking, ranking_by_score
 
 
 def test_random_baseline_is_uniform_over_feasible_and_seeded() -> None:
+    assert RANKERS == ("model", "random")
     feasible = np.zeros(20, dtype=bool)
     feasible[[2, 5, 11, 17]] = True
-    picks = [random_choice(feasible, seed=s) for s in range(400)]
-    assert set(picks) == {2, 5, 11, 17}
-    counts = np.bincount(picks, minlength=20)[[2, 5, 11, 17]]
+    firsts = [int(random_ranking(feasible, seed=s)[0]) for s in range(400)]  # the candidate tried first
+    assert set(firsts) == {2, 5, 11, 17}
+    counts = np.bincount(firsts, minlength=20)[[2, 5, 11, 17]]
     assert counts.min() > 60  # expected 100 each
-    assert random_choice(feasible, seed=9) == random_choice(feasible, seed=9)
-    ranking = random_ranking(feasible, seed=1)
-    assert sorted(ranking.tolist()) == [2, 5, 11, 17]
-    with pytest.raises(SelectionError, match="no feasible"):
-        random_choice(np.zeros(3, dtype=bool))
+    np.testing.assert_array_equal(random_ranking(feasible, seed=9), random_ranking(feasible, seed=9))
+    assert sorted(random_ranking(feasible, seed=1).tolist()) == [2, 5, 11, 17]
+    assert random_ranking(np.zeros(3, dtype=bool)).size == 0
+    with pytest.raises(SelectionError, match="1-D bool mask"):
+        random_ranking(np.zeros((2, 2), dtype=bool))
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 300])

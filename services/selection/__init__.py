@@ -8,7 +8,7 @@ from .features import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, FEATURE_SETS, OBJECT
                        FeatureConfig, compute_features, feature_names, feature_set_config)
 from .model import (MODEL_FORMAT, MODEL_VERSION, CrossValidation, SelectionModel, TrainConfig, cross_validate,
                     feature_names_of, load_model, save_model, score, train)
-from .ranking import RANKERS, RankerName, random_choice, random_ranking, ranking_by_score
+from .ranking import RANKERS, RankerName, random_ranking, ranking_by_score
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
@@ -33,7 +33,6 @@ __all__ = [
     "feature_names_of",
     "feature_set_config",
     "load_model",
-    "random_choice",
     "random_ranking",
     "reliability",
     "ranking_by_score",

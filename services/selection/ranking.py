@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import SelectionError
 
-__all__ = ["RANKERS", "RankerName", "random_choice", "random_ranking", "ranking_by_score"]
+__all__ = ["RANKERS", "RankerName", "random_ranking", "ranking_by_score"]
 
 RankerName = Literal["model", "random"]
 RANKERS: tuple[str, ...] = ("model", "random")
@@ -39,11 +39,3 @@ def random_ranking(feasible: np.ndarray, seed: int = 0) -> np.ndarray:
     candidate feasible this is ``np.random.default_rng(seed).permutation(M)``."""
     idx = _feasible_indices(feasible)
     return np.random.default_rng(seed).permutation(idx)
-
-
-def random_choice(feasible: np.ndarray, seed: int = 0) -> int:
-    """Index of one feasible candidate, uniformly at random; raises when none is feasible."""
-    idx = _feasible_indices(feasible)
-    if len(idx) == 0:
-        raise SelectionError("no feasible candidate to choose from")
-    return int(np.random.default_rng(seed).choice(idx))
