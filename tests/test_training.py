@@ -95,6 +95,17 @@ def test_training_shapes_are_broad_and_not_the_benchmarks() -> None:
         training_scene(3, 0, ("teapot",))
 
 
+def test_every_training_draw_is_a_valid_scene() -> None:
+    """Every instance the training distribution draws loads as a scene (an L or U drawn with bars wider than a
+    third of their length once stopped a held-out set's generation)."""
+    from stairgrasp.clients.training.selection_data import CLASSES
+
+    for stream in (0, 1):
+        for index in range(40 * len(CLASSES)):
+            scene, _ = training_scene(0, index, stream=stream)  # raises SceneError on an invalid draw
+            assert len(scene.objects) == 1
+
+
 def test_stratified_order_cycles_over_points() -> None:
     point_index = np.array([0, 0, 0, 0, 1, 1, 2])
     order = stratified_order(point_index, np.random.default_rng(1))

@@ -18,7 +18,7 @@ Classes (cycled by scene index, ``TRAINING_SHAPES``):
 - ``rod``: a capsule lying along x, radius 1.2-5 cm, straight part 3-22 cm;
 - ``sphere``: radius 2-8 cm;
 - ``ellipsoid``: semi-axes 1.5-9 cm each;
-- ``L`` and ``U``: bars 6-26 cm long of cross-section 1.5-6 x 1.2-5 cm;
+- ``L`` and ``U``: bars 6-26 cm long of cross-section 1.5-6 x 1.2-5 cm (widths below a third of the length);
 - ``cup``: a hollow open cylinder, radius 2.5-7 cm, 4-17 cm high, wall 3-9 mm;
 - ``bowl``: radius 4.5-13 cm, 2.5-10 cm high, base 35-80% of the radius, wall 3-10 mm.
 """
@@ -79,7 +79,10 @@ def _shape(kind: str, rng: np.random.Generator) -> dict[str, Any]:
     if kind == "ellipsoid":
         return {"type": "ellipsoid", "radii": [_log(rng, *r["radius"]) for _ in range(3)]}
     if kind in ("L", "U"):
-        return {"type": kind, "length": _log(rng, *r["length"]), "width": _log(rng, *r["width"]),
+        length, width = _log(rng, *r["length"]), _log(rng, *r["width"])
+        # the bars must be longer than three widths (adapters/stair2/scene.py); a draw that is not keeps its
+        # length and narrows its bars to length / 3.5
+        return {"type": kind, "length": length, "width": width if length > 3 * width else round(length / 3.5, 4),
                 "thickness": _log(rng, *r["thickness"])}
     if kind == "cup":
         radius = _log(rng, *r["radius"])
