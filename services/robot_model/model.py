@@ -195,6 +195,7 @@ class RobotModel:
         self._hand_shape_table: ShapeTable | None = None
         self._spheres: tuple[np.ndarray, np.ndarray] | None = None
         self._fk_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see hand_self_collisions
+        self._chains: dict[tuple[int, ...], list[tuple] | None] = {}  # see _revolute_chain (read-only once built)
         hand_set = set(self.hand_geom_ids)
         split = [[], []], [[], []]  # (arm-arm, hand-arm) pairs as (a ids, b ids)
         for a, b in self.self_collision_pairs:
@@ -562,7 +563,57 @@ class RobotModel:
         return out
 
     def _placements(self, Q: np.ndarray, geom_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """World rotations (B, G, 3, 3) and translations (B, G, 3) of geoms at configurations Q (B, nq)."""
+        """World rotations (B, G, 3, 3) and translations (B, G, 3) of geoms at configurations Q (B, nq): forward
+        kinematics in numpy for all configurations at once when every joint above the geoms is a revolute
+        joint (pinocchio per configuration otherwise); the same placements as pinocchio's to rounding."""
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, self.model.nq)
+        chain = self._revolute_chain(tuple(geom_ids))
+        if chain is None:
+            return self._placements_pinocchio(Q, geom_ids)
+        B = Q.shape[0]
+        R_joint: dict[int, np.ndarray] = {0: np.broadcast_to(np.eye(3), (B, 3, 3))}
+        t_joint: dict[int, np.ndarray] = {0: np.zeros((B, 3))}
+        for j, parent, R_place, t_place, axis, iq in chain:  # oMi[j] = oMi[parent] * placement * rot(axis, q)
+            Rp, tp = R_joint[parent], t_joint[parent]
+            R0 = Rp @ R_place  # (B, 3, 3)
+            q = Q[:, iq]
+            c, s_ = np.cos(q)[:, None, None], np.sin(q)[:, None, None]
+            K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+            R_joint[j] = R0 @ (np.eye(3) + s_ * K + (1.0 - c) * (K @ K))
+            t_joint[j] = tp + Rp @ t_place
+        objs = self.collision_model.geometryObjects
+        R = np.empty((B, len(geom_ids), 3, 3))
+        t = np.empty((B, len(geom_ids), 3))
+        for g, i in enumerate(geom_ids):
+            M = objs[i].placement
+            j = objs[i].parentJoint
+            R[:, g] = R_joint[j] @ M.rotation
+            t[:, g] = R_joint[j] @ M.translation + t_joint[j]
+        return R, t
+
+    def _revolute_chain(self, geom_ids: tuple[int, ...]) -> list[tuple] | None:
+        """The joints above these geoms, parents first, as (joint id, parent id, placement rotation (3, 3),
+        translation (3,), unit axis (3,), index in q); None when one of them is not a revolute joint."""
+        if geom_ids not in self._chains:
+            needed: set[int] = set()
+            for i in geom_ids:
+                j = self.collision_model.geometryObjects[i].parentJoint
+                while j != 0:
+                    needed.add(j)
+                    j = self.model.parents[j]
+            chain: list[tuple] | None = []
+            for j in sorted(needed):  # pinocchio numbers a joint after its parent
+                axis = joint_axis(self.model.joints[j])
+                if axis is None or self.model.joints[j].nq != 1:
+                    chain = None
+                    break
+                M = self.model.jointPlacements[j]
+                chain.append((j, int(self.model.parents[j]), M.rotation.copy(), M.translation.copy(), axis,
+                              int(self.model.joints[j].idx_q)))
+            self._chains[geom_ids] = chain
+        return self._chains[geom_ids]
+
+    def _placements_pinocchio(self, Q: np.ndarray, geom_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
         R = np.empty((Q.shape[0], len(geom_ids), 3, 3))
         t = np.empty((Q.shape[0], len(geom_ids), 3))
         oMg = self._cdata_arm.oMg

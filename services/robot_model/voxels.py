@@ -11,17 +11,20 @@ boolean array over their bounding box (or over a region of it, for a scene too l
 - UNKNOWN: neither; the caller asks coal (``coal.collide``) for the exact answer.
 
 So a verdict of this module never differs from coal's; it only spares the coal calls whose answer is
-obvious (most of them in grasp search: fingers deep in the object, or well clear of everything).
+obvious (most of them in grasp search: fingers deep in the object, or well clear of everything). A grid with
+its distance field (``VoxelGrid.with_distance``) also asks the field about what these tests leave open
+(``distance_field``: sphere sets against an exact Euclidean distance transform, as exact where they answer).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import coal
 import numpy as np
 
+from stairgrasp.services.robot_model.distance_field import DistanceField, SphereTable
 from stairgrasp.services.robot_model.errors import RobotModelError
 
 __all__ = ["FREE", "HIT", "UNKNOWN", "ShapeTable", "VoxelGrid"]
@@ -41,7 +44,13 @@ class VoxelGrid:
         occupied: (nx, ny, nz) bool.
         prefix: (nx+1, ny+1, nz+1) int32 3-D prefix sum of ``occupied``.
         complete: every occupied cell of the octree is in the grid; otherwise (a region) boxes reaching out of
-            the grid count as meeting occupied cells (so they are never called FREE).
+            the grid through a face the region cut (``unknown``) count as meeting occupied cells (so they are
+            never called FREE).
+        unknown: (2, 3) bool, per axis whether the region cut the octree's cells below the grid's first cell
+            (row 0) or beyond its last (row 1): only there does the grid's outside hold cells it does not show
+            (None: ``complete`` says it for every face).
+        distance: the grid's ``DistanceField`` (``with_distance``), or None: ``ShapeTable.classify`` then uses the
+            voxel tests only.
     """
 
     resolution: float
@@ -49,6 +58,21 @@ class VoxelGrid:
     occupied: np.ndarray
     prefix: np.ndarray
     complete: bool = True
+    distance: DistanceField | None = None
+    unknown: np.ndarray | None = None
+
+    def unknown_faces(self) -> np.ndarray:
+        """(2, 3) bool: the faces beyond which the grid's outside may hold occupied cells (see ``unknown``)."""
+        if self.unknown is not None:
+            return self.unknown
+        return np.full((2, 3), not self.complete)
+
+    def with_distance(self) -> "VoxelGrid":
+        """This grid with its distance field (one or two exact distance transforms of the grid, padded)."""
+        if self.distance is not None:
+            return self
+        return replace(self, distance=DistanceField.from_occupancy(self.occupied, self.index_min, self.resolution,
+                                                                   self.complete, unknown=self.unknown_faces()))
 
     @classmethod
     def from_obstacle(cls, obstacle: object, region: tuple[np.ndarray, np.ndarray] | None = None,
@@ -75,12 +99,16 @@ class VoxelGrid:
         hi = lo + n_side[:, None]  # one past the last
         index_min, index_max = lo.min(axis=0), hi.max(axis=0)
         complete = True
+        unknown = np.zeros((2, 3), dtype=bool)
         if region is not None:
             r_lo = np.floor(np.asarray(region[0], dtype=np.float64) / res).astype(np.int64)
             r_hi = np.floor(np.asarray(region[1], dtype=np.float64) / res).astype(np.int64) + 1
             clipped_min, clipped_max = np.maximum(index_min, r_lo), np.minimum(index_max, r_hi)
-            complete = bool(np.array_equal(clipped_min, index_min) and np.array_equal(clipped_max, index_max))
+            unknown = np.stack((clipped_min > index_min, clipped_max < index_max))
+            complete = not bool(unknown.any())
             index_min, index_max = clipped_min, np.maximum(clipped_max, clipped_min + 1)
+            unknown[1] |= index_max > clipped_max  # an empty region: everything beyond is unknown
+            unknown[0] |= index_max > clipped_max
         shape = index_max - index_min
         if int(np.prod(shape)) > max_cells:
             return None
@@ -93,11 +121,11 @@ class VoxelGrid:
             occ[i0:i1, j0:j1, k0:k1] = True  # a pruned node (several cells a side)
         prefix = np.zeros(tuple(shape + 1), dtype=np.int32)
         prefix[1:, 1:, 1:] = occ.cumsum(0, dtype=np.int32).cumsum(1, dtype=np.int32).cumsum(2, dtype=np.int32)
-        return cls(res, index_min, occ, prefix, complete)
+        return cls(res, index_min, occ, prefix, complete, unknown=unknown)
 
     def count(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Occupied cells (M,) meeting the world boxes [lo, hi] (M, 3) [m] (closed boxes); on a region grid, a
-        box reaching out of the grid counts at least 1."""
+        box reaching out of the grid through a face the region cut counts at least 1."""
         shape = np.asarray(self.occupied.shape)
         j0 = np.floor(lo / self.resolution).astype(np.int64) - self.index_min
         j1 = np.floor(hi / self.resolution).astype(np.int64) - self.index_min + 1
@@ -108,7 +136,9 @@ class VoxelGrid:
         n = (P[x1, y1, z1] - P[x0, y1, z1] - P[x1, y0, z1] - P[x1, y1, z0]
              + P[x0, y0, z1] + P[x0, y1, z0] + P[x1, y0, z0] - P[x0, y0, z0])
         if not self.complete:
-            n = np.where(np.any((j0 < 0) | (j1 > shape), axis=1), np.maximum(n, 1), n)
+            unknown = self.unknown_faces()
+            out = np.any(((j0 < 0) & unknown[0]) | ((j1 > shape) & unknown[1]), axis=1)
+            n = np.where(out, np.maximum(n, 1), n)
         return n
 
     def occupied_at(self, points: np.ndarray) -> np.ndarray:
@@ -133,6 +163,7 @@ class ShapeTable:
                  max_samples: int = 27) -> None:
         if not spacing > 0 or not depth > 0:
             raise RobotModelError(f"spacing and depth must be > 0 m, got {spacing}, {depth}")
+        self.spheres = SphereTable(geometries, spacing)  # for a grid with a distance field
         n = len(geometries)
         self.centre = np.zeros((n, 3))  # local AABB centre
         self.core = np.zeros((n, 3))
@@ -173,19 +204,50 @@ class ShapeTable:
         return c - half, c + half
 
     def classify(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """FREE / HIT / UNKNOWN (M,) int8 for shapes (M,) at world placements R (M, 3, 3), t (M, 3)."""
+        """FREE / HIT / UNKNOWN (M,) int8 for shapes (M,) at world placements R (M, 3, 3), t (M, 3): the cheap
+        tests (FREE: the AABB meets no occupied cell; HIT: an interior sample in an occupied cell, or with the
+        grid's distance field an inner sphere reaching into an occupied cube). ``refine`` decides more of the
+        UNKNOWN ones at a higher cost."""
         shape_ids = np.asarray(shape_ids, dtype=np.int64)
         lo, hi = self.aabb(shape_ids, R, t)
         verdict = np.where(grid.count(lo, hi) > 0, UNKNOWN, FREE).astype(np.int8)
-        unknown = verdict == UNKNOWN
-        for g in np.unique(shape_ids[unknown]):
+        m = np.flatnonzero(verdict == UNKNOWN)
+        if m.size:
+            if grid.distance is not None:
+                verdict[m[self.spheres.hits(grid.distance, shape_ids[m], R[m], t[m], exact=False)]] = HIT
+            else:
+                verdict[m[self._sample_hits(grid, shape_ids[m], R[m], t[m])]] = HIT
+        return verdict
+
+    def refine(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """FREE / HIT / UNKNOWN (M,) int8 for shapes that ``classify`` left UNKNOWN: with the grid's distance
+        field, FREE when every outer sphere is clear of the occupied cubes; HIT when an inner sphere reaches into
+        one (the exact bound) or an interior sample lies in an occupied cell."""
+        shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        verdict = np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
+        if grid.distance is None:
+            return verdict
+        free = self.spheres.frees(grid.distance, shape_ids, R, t)
+        verdict[free] = FREE
+        m = np.flatnonzero(~free)
+        if m.size:
+            hit = self.spheres.hits(grid.distance, shape_ids[m], R[m], t[m])
+            rest = np.flatnonzero(~hit)
+            hit[rest[self._sample_hits(grid, shape_ids[m[rest]], R[m[rest]], t[m[rest]])]] = True
+            verdict[m[hit]] = HIT
+        return verdict
+
+    def _sample_hits(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(M,) True where an interior sample of the shape lies in an occupied cell."""
+        hit = np.zeros(shape_ids.shape[0], dtype=bool)
+        for g in np.unique(shape_ids).tolist():
             S = self.samples[g]
             if S.shape[0] == 0:
                 continue
-            m = np.flatnonzero((shape_ids == g) & unknown)
+            m = np.flatnonzero(shape_ids == g)
             points = S @ np.swapaxes(R[m], 1, 2) + t[m, None, :]  # (m, S, 3)
-            verdict[m[grid.occupied_at(points).any(axis=1)]] = HIT
-        return verdict
+            hit[m[grid.occupied_at(points).any(axis=1)]] = True
+        return hit
 
 
 def _grid_points(half: np.ndarray, spacing: float, max_samples: int) -> np.ndarray:

@@ -115,7 +115,7 @@ def expand(
     # modes differ in how the arm's orientation is searched)
     spreads = hand.spread_names
     openings = hand.opening_steps
-    table = HandTable(model, spreads, openings)
+    table = HandTable.of(model, spreads, openings)
     q_hand_open = hand.joint_values(spreads[0], openings[-1])
     arm_rolled = set(model.geom_ids_moved_by(roll_k, skip_symmetric=True))
     arm_fixed = [i for i in model.arm_geom_ids if i not in arm_rolled]
@@ -219,28 +219,24 @@ def expand(
     # 3. the hand: per (arm configuration, spread) the most closed opening whose fingertips clear the target,
     # then towards open the first free one
     shapes = model.hand_shapes()
-    point_of_row = np.array([configs[rec.config[n]][0] for n in free_rows], dtype=np.int64)
+    point_of_config = np.array([c[0] for c in configs], dtype=np.int64)
+    point_of_row = point_of_config[rec.config[free_rows]] if len(free_rows) else np.zeros(0, np.int64)
     start = clock.run("hand_collision", _clearing_starts, model, points, point_of_row, T_all, segment_ids, cloud,
                       labels, spreads, table, config)
     found = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
                       spreads, openings, table, standoff, start, start + config.opening_relax)
 
+    counts["too_wide"] += int(np.count_nonzero(start < 0))
+    counts["no_free_opening"] += int(np.count_nonzero((start >= 0) & (found < 0)))
     candidates: list[Candidate] = []
-    for row, n in enumerate(free_rows):
+    for row, s in zip(*np.nonzero((start >= 0) & (found >= 0))):  # row-major: point, direction, ..., spread
+        n, spread, o = free_rows[row], spreads[s], found[row, s]
         k, _, _, s_palm, _ = configs[rec.config[n]]
-        for s, spread in enumerate(spreads):
-            o = found[row, s]
-            if start[row, s] < 0:
-                counts["too_wide"] += 1
-                continue
-            if o < 0:
-                counts["no_free_opening"] += 1
-                continue
-            counts["kept"] += 1
-            candidates.append(Candidate(
-                q_arm=rec.q_arm[n].copy(), q_hand=table.entries[(spread, openings[o])][0].copy(),
-                T_world_palm=rec.T_world_palm[n].copy(), spread=spread, opening=float(openings[o]),
-                point_index=k, standoff=float(s_palm)))
+        counts["kept"] += 1
+        candidates.append(Candidate(
+            q_arm=rec.q_arm[n].copy(), q_hand=table.entries[(spread, openings[o])][0].copy(),
+            T_world_palm=rec.T_world_palm[n].copy(), spread=spread, opening=float(openings[o]),
+            point_index=k, standoff=float(s_palm)))
 
     ms = clock.ms
     funnel = Funnel(**counts, ms_ik=ms["ik"], ms_arm_collision=ms["arm_collision"],
@@ -264,6 +260,7 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
     cloud_pts = None if cloud is None else np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
     label_arr = None if labels is None else np.asarray(labels).reshape(-1)
     by_target: dict[int, np.ndarray] = {}
+    bounds_any = np.max(np.stack([table.bounds[spread] for spread in spreads]), axis=0)  # (O, 2)
     for k in np.unique(point_of_row).tolist():
         seg = int(segment_ids[k]) if have_segments else -1
         key = seg if seg >= 0 else -1 - k
@@ -275,25 +272,29 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
             else:
                 by_target[key] = points[k][None, :]
         rows = np.flatnonzero(point_of_row == k)
+        # one extent for all spreads: at every opening some spread's fingertips could clear (the larger bounds
+        # per side); an opening that cannot clear for a spread fails that spread's test whatever its extent
+        extent = object_extent(by_target[key], T_world_palm[rows], table.reaches, model.hand.grasp_sphere.radius,
+                               bounds_any, config.aperture_clearance)
         for s, spread in enumerate(spreads):
-            extent = object_extent(by_target[key], T_world_palm[rows], table.reaches, model.hand.grasp_sphere.radius,
-                                   table.bounds[spread], config.aperture_clearance)
             start[rows, s] = first_clearing(extent, table.bounds[spread], config.aperture_clearance)
     return start
 
 
 def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: HandTable,
                 standoff: float) -> VoxelGrid | None:
-    """The octree's voxel grid; for a scene too large for a dense grid, the grid of the region the hand can
-    reach around the grasp points (arm checks then mostly fall back to coal); None when neither fits."""
+    """The octree's voxel grid with its distance field; for a scene too large for a dense grid, the grid of the
+    region the hand can reach around the grasp points (arm checks then mostly fall back to coal); None when
+    neither fits."""
     grid = VoxelGrid.from_obstacle(obstacle)
     if grid is not None:
-        return grid
+        return grid.with_distance()
     shapes = model.hand_shapes()
     bound = np.linalg.norm(shapes.core, axis=1) + shapes.round + np.linalg.norm(shapes.centre, axis=1)  # (J,)
     reach = max(float(np.max(np.linalg.norm(T[:, :3, 3], axis=1) + bound)) for _, T, _ in table.entries.values())
     margin = reach + standoff + 0.01
-    return VoxelGrid.from_obstacle(obstacle, (points.min(axis=0) - margin, points.max(axis=0) + margin))
+    grid = VoxelGrid.from_obstacle(obstacle, (points.min(axis=0) - margin, points.max(axis=0) + margin))
+    return None if grid is None else grid.with_distance()
 
 
 def _roll_all(model: RobotModel, points: np.ndarray,

@@ -12,6 +12,8 @@ answer; coal decides the rest. Verdicts are cached per geom on the hand joint va
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel
@@ -29,7 +31,11 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
     into ``openings``, -1 = none; default 0, up to ``stop`` (R, S) inclusive; default the last) at which the
     hand of each arm configuration (R, n_arm) with palm pose (R, 4, 4) and each spread is free of the scene
     (backed off by ``standoff``) and of the arm; -1 where none is. The same answers as ``smallest_opening``
-    per row."""
+    per row.
+
+    First, per spread, the geoms whose placement is the same at every opening (the palm side: palm, knuckles)
+    are decided for every row, coal included; a row they block has no free opening for that spread, and most
+    rows end there. Then opening by opening, the fingers of the rows still searching."""
     n_rows = q_arm.shape[0]
     found = np.full((n_rows, len(spreads)), -1, dtype=np.int64)
     if n_rows == 0:
@@ -40,10 +46,70 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
     t_palm = T_world_palm[:, :3, 3] - standoff * T_world_palm[:, :3, 2]  # backed off along -out
     searching = start >= 0
     verdicts: dict[tuple, np.ndarray] = {}  # geom key -> (R,) FREE / HIT / UNKNOWN, -1 = not yet classified
-    # per spread, the geoms whose key is the same at every opening: a hit of one blocks every opening
-    constant = {spread: [j for j in table.order
-                         if len({e[2][j] for (sp, _), e in table.entries.items() if sp == spread}) == 1]
-                for spread in spreads}
+
+    def classify(j: int, key: tuple, T_palm_geom: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The verdicts (R,) of geom j (key) with these rows classified by the grid (UNKNOWN without one)."""
+        v = verdicts.get(key)
+        if v is None:
+            v = verdicts[key] = np.full(n_rows, -1, dtype=np.int8)
+        todo = rows[v[rows] < 0]
+        if todo.size:
+            if voxels is None:
+                v[todo] = UNKNOWN
+            else:
+                R = R_palm[todo] @ T_palm_geom[:3, :3]
+                t = R_palm[todo] @ T_palm_geom[:3, 3] + t_palm[todo]
+                v[todo] = shapes.classify(voxels, np.full(todo.size, j), R, t)
+        return v
+
+    def decide(rows: np.ndarray, geoms: list[tuple[int, tuple, np.ndarray]]) -> np.ndarray:
+        """(n,) True where one of the geoms (j, key, T_palm_geom) hits the scene at the row: the grid first for
+        all, then coal for the rows no grid verdict blocks, geom by geom until one hits."""
+        blocked = np.zeros(rows.size, dtype=bool)
+        columns = []
+        for j, key, T_palm_geom in geoms:  # classify each geom where no geom before it hit
+            columns.append(classify(j, key, T_palm_geom, rows[~blocked]))
+            blocked |= columns[-1][rows] == HIT
+        V = np.stack([v[rows] for v in columns], axis=1)  # (n, J)
+        unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
+        if unsure.size and voxels is not None and voxels.distance is not None:
+            # the costlier grid tests (``ShapeTable.refine``) on what is left, before coal
+            n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
+            r_u = rows[unsure[n_u]]
+            Tg = np.stack([g[2] for g in geoms])[c_u]  # (u, 4, 4)
+            R = R_palm[r_u] @ Tg[:, :3, :3]
+            t = (R_palm[r_u] @ Tg[:, :3, 3:4])[..., 0] + t_palm[r_u]
+            refined = shapes.refine(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
+            V[unsure[n_u], c_u] = refined
+            for c in np.unique(c_u).tolist():
+                sel = c_u == c
+                verdicts[geoms[c][1]][r_u[sel]] = refined[sel]
+            blocked[unsure] |= np.any(V[unsure] == HIT, axis=1)
+            unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
+        for n, row in zip(unsure.tolist(), V[unsure].tolist()):  # coal decides what the grid could not
+            r = int(rows[n])
+            for (j, key, T_palm_geom), verdict in zip(geoms, row):
+                if verdict == UNKNOWN:
+                    verdict = HIT if model.hand_geom_hits(T_world_palm[r], T_palm_geom, j, obstacle,
+                                                          standoff) else FREE
+                    verdicts[key][r] = verdict
+                if verdict == HIT:
+                    blocked[n] = True
+                    break
+        return blocked
+
+    # per spread, the geoms whose key is the same at every opening: decided once per row, and a hit blocks
+    # every opening of the spread
+    constant: dict[str, list[int]] = {}
+    for s, spread in enumerate(spreads):
+        entries = [e for (sp, _), e in table.entries.items() if sp == spread]
+        constant[spread] = [j for j in table.order if len({e[2][j] for e in entries}) == 1]
+        rows = np.flatnonzero(searching[:, s])
+        if not entries or rows.size == 0 or not constant[spread]:
+            continue
+        _, T_palm_geoms, keys = entries[0]
+        blocked = decide(rows, [(j, keys[j], T_palm_geoms[j]) for j in constant[spread]])
+        searching[rows[blocked], s] = False
     for o, opening in enumerate(openings):
         for s, spread in enumerate(spreads):
             entry = table.entries.get((spread, opening))
@@ -52,38 +118,8 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             if entry is None or rows.size == 0:  # outside the hand's joint limits, or all found
                 continue
             q_hand, T_palm_geoms, keys = entry
-            blocked = np.zeros(rows.size, dtype=bool)
-            columns = []
-            for j in table.order:  # classify each geom where no geom before it hit
-                v = verdicts.get(keys[j])
-                if v is None:
-                    v = verdicts[keys[j]] = np.full(n_rows, -1, dtype=np.int8)
-                todo = rows[~blocked & (v[rows] < 0)]
-                if todo.size:
-                    if voxels is None:
-                        v[todo] = UNKNOWN
-                    else:
-                        Tg = T_palm_geoms[j]
-                        R = R_palm[todo] @ Tg[:3, :3]
-                        t = R_palm[todo] @ Tg[:3, 3] + t_palm[todo]
-                        v[todo] = shapes.classify(voxels, np.full(todo.size, j), R, t)
-                column = v[rows]
-                blocked |= column == HIT
-                columns.append(column)
-            for j in constant[spread]:  # blocked at every opening: no free opening for this spread
-                searching[rows[verdicts[keys[j]][rows] == HIT], s] = False
-            V = np.stack(columns, axis=1)  # (n, J) in table.order
-            unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
-            for n, row in zip(unsure.tolist(), V[unsure].tolist()):  # coal decides what the grid could not
-                r = int(rows[n])
-                for j, verdict in zip(table.order, row):
-                    if verdict == UNKNOWN:
-                        verdict = HIT if model.hand_geom_hits(T_world_palm[r], T_palm_geoms[j], j, obstacle,
-                                                              standoff) else FREE
-                        verdicts[keys[j]][r] = verdict
-                    if verdict == HIT:
-                        blocked[n] = True
-                        break
+            fixed = set(constant[spread])
+            blocked = decide(rows, [(j, keys[j], T_palm_geoms[j]) for j in table.order if j not in fixed])
             free = rows[~blocked]
             if free.size:
                 free = free[~model.hand_self_collisions(q_arm[free], np.tile(q_hand, (free.size, 1)),
@@ -130,6 +166,16 @@ class HandTable:
     per spread the fingertip bounds (O, 2) [m] at each opening (``aperture.finger_bounds``; -inf where the
     opening is outside the joint limits) and per opening the fingertip reach along out [m]."""
 
+    @classmethod
+    def of(cls, model: RobotModel, spreads: tuple[str, ...], openings: tuple[float, ...]) -> "HandTable":
+        """The table of this model (a worker's own), built once per spreads and openings (it depends on nothing
+        else: the hand model and its geometry are fixed for a model)."""
+        tables = _TABLES.setdefault(model, {})
+        key = (tuple(spreads), tuple(float(o) for o in openings))
+        if key not in tables:
+            tables[key] = cls(model, spreads, openings)
+        return tables[key]
+
     def __init__(self, model: RobotModel, spreads: tuple[str, ...], openings: tuple[float, ...]) -> None:
         moved_by = model.hand_geom_joints()
         ids = model.hand_geom_ids
@@ -145,3 +191,6 @@ class HandTable:
         self.bounds = {s: np.array([finger_bounds(model, s, o) if (s, o) in self.entries else (-np.inf, -np.inf)
                                     for o in openings]) for s in spreads}
         self.reaches = np.array([model.hand.fingertip_extension(o) for o in openings])
+
+
+_TABLES: "weakref.WeakKeyDictionary[RobotModel, dict[tuple, HandTable]]" = weakref.WeakKeyDictionary()

@@ -50,7 +50,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     t0 = time.perf_counter()
     counts: Counter[str] = Counter()
     hand = model.hand
-    table = HandTable(model, hand.spread_names, hand.opening_steps)
+    table = HandTable.of(model, hand.spread_names, hand.opening_steps)
     standoff = config.contact_margin
     standoffs = config.standoffs(model.hand_front_extent())
     obj = np.zeros((0, 3)) if object_points is None else np.asarray(object_points, np.float64).reshape(-1, 3)
