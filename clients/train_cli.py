@@ -25,6 +25,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         out = train_selection(out=Path(args.out) if args.out else None, seed=args.seed, n_scenes=args.scenes,
                               jobs=args.jobs, report=sys.stdout, model=args.model,
+                              data_dir=Path(args.data) if args.data else None,
                               **({} if args.holdout is None else {"n_holdout": args.holdout}))
     print(f"wrote {out} (sha256 {hashlib.sha256(Path(out).read_bytes()).hexdigest()[:16]})")
     return 0
@@ -46,4 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", choices=["seed", "full"], default="seed",
                    help="selection: the feature set of the saved model (seed = seed 001's 19 features, full = "
                         "with the contact normals and the object features; both are evaluated)")
+    p.add_argument("--data", metavar="DIR",
+                   help="selection: keep the generated datasets in DIR and reuse them when the seed, scene "
+                        "counts and configuration match (refit without simulating again)")
     p.set_defaults(func=cmd_train)

@@ -156,8 +156,15 @@ def test_shipped_model_loads_and_beats_chance_on_held_out_scenes() -> None:
 def test_evaluate_models_is_reproducible_on_a_tiny_run(tiny: Dataset) -> None:
     if np.bincount(tiny.y, minlength=2).min() < 2:
         pytest.fail("the tiny run gave fewer than 2 good or bad labels; pick another SEED")
-    a = evaluate_models(tiny, tiny, seed=0, folds=2)
-    b = evaluate_models(tiny, tiny, seed=0, folds=2)
+    # the CV's folds are grouped by scene: the tiny run's two scenes twice over (as four scenes) give it two
+    # scenes of each label to split
+    n = int(tiny.scene_ids.max()) + 1
+    twice = Dataset(np.vstack([tiny.X] * 2), np.vstack([tiny.X_cn] * 2), np.concatenate([tiny.y] * 2),
+                    np.concatenate([tiny.object_ids, tiny.object_ids + n]),
+                    np.concatenate([tiny.scene_ids, tiny.scene_ids + n]),
+                    np.concatenate([tiny.object_classes] * 2), tiny.meta, np.vstack([tiny.X_full] * 2))
+    a = evaluate_models(twice, tiny, seed=0, folds=2)
+    b = evaluate_models(twice, tiny, seed=0, folds=2)
     for name in ("seed", "full"):
         assert a[name]["cv"] == b[name]["cv"]
         np.testing.assert_array_equal(a[name]["model"].coef, b[name]["model"].coef)
@@ -171,3 +178,39 @@ def test_cv_table_prints_the_seed_numbers() -> None:
     table = cv_table({"19 features": cross_validate(X, y, folds=10, seed=0)})
     assert "seed 001" in table and "85%" in table and "14%" in table
     assert table.splitlines()[2].startswith("19 features")
+
+
+def test_grouped_cross_validation_keeps_each_scene_in_one_fold() -> None:
+    """Scene-grouped CV tests each fold on scenes it never trained on; near copies inside a scene make
+    ungrouped CV optimistic, grouped CV is not fooled by them."""
+    rng = np.random.default_rng(3)
+    scenes = np.repeat(np.arange(40), 10)
+    centre = rng.normal(size=(40, 5))  # each scene's samples are near copies of one another
+    X = centre[scenes] + 0.01 * rng.normal(size=(400, 5))
+    y = (rng.random(40) < 0.5).astype(int)[scenes]  # the label is the scene's, unrelated to the features
+    grouped = cross_validate(X, y, folds=5, seed=0, groups=scenes)
+    ungrouped = cross_validate(X, y, folds=5, seed=0)
+    assert grouped.test_accuracy < 0.7  # chance: nothing carries over between scenes
+    assert grouped.test_accuracy < ungrouped.test_accuracy
+    with pytest.raises(Exception, match="groups must have shape"):
+        cross_validate(X, y, folds=5, seed=0, groups=scenes[:10])
+
+
+def test_dataset_file_round_trip_and_validation(tiny: Dataset, tmp_path) -> None:
+    from stairgrasp.clients.training.selection import dataset_path
+    from stairgrasp.clients.training.selection_data import load_dataset, save_dataset
+
+    path = dataset_path(tmp_path, SEED, 2, TINY, 0)
+    assert path != dataset_path(tmp_path, SEED, 2, DatasetConfig(), 0)  # another configuration, another file
+    save_dataset(tiny, path)
+    back = load_dataset(path)
+    for name in ("X", "X_cn", "X_full", "y", "scene_ids", "object_classes"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(tiny, name))
+    assert back.meta == json.loads(json.dumps(tiny.meta))
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a dataset")
+    with pytest.raises(DatasetError, match="not a selection dataset"):
+        load_dataset(bad)
+    np.savez(bad.open("wb"), meta=np.array('{"format": "stairgrasp.selection.dataset"}'), y=np.zeros(3))
+    with pytest.raises(DatasetError, match="missing arrays"):
+        load_dataset(bad)

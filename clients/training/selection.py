@@ -10,7 +10,8 @@ negatives). ``train_selection``:
    ``n_holdout`` scenes of an independent stream (never trained on);
 2. for the ``seed`` (19 features) and ``full`` (36) models: calibrated logistic regression
    (``TrainConfig(calibrate=True)``: C chosen by inner-CV log loss, Platt map on out-of-fold values), nested
-   10-fold CV (accuracy, balanced accuracy, Brier), the final model on all the data, and its held-out accuracy,
+   10-fold CV with folds grouped by scene (a scene's candidates share its object and cloud; split across folds
+   they would test on near copies of the training samples) (accuracy, balanced accuracy, Brier), the final model on all the data, and its held-out accuracy,
    balanced accuracy, Brier, AUC and reliability; prints the table;
 3. saves the ``--model`` one (``seed`` by default, docs/training.md says why), with its CV and held-out numbers
    as the file's metadata, to ``services/selection/model/selection.json`` by default;
@@ -43,6 +44,7 @@ __all__ = [
     "report_table",
     "SEED_CV",
     "cv_table",
+    "dataset_path",
     "default_holdout_path",
     "load_holdout",
     "save_holdout",
@@ -51,9 +53,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DEFAULT_N_SCENES = 48
-"""Training scenes by default (docs/training.md: about 900 labelled trials)."""
-DEFAULT_N_HOLDOUT = 12
+DEFAULT_N_SCENES = 200
+"""Training scenes by default (docs/training.md: about 4000 labelled trials)."""
+DEFAULT_N_HOLDOUT = 40
 DEFAULT_MODEL = "seed"
 """The model ``train selection`` ships by default (docs/training.md: chosen by the held-out results)."""
 HOLDOUT_STREAM = 1
@@ -162,16 +164,17 @@ def evaluate_models(data: Dataset, held: Dataset | None, seed: int = 0, folds: i
 
     out: dict[str, dict[str, object]] = {}
     config = _calibrated()
-    k = int(min(folds, np.bincount(data.y, minlength=2).min()))
+    groups = data.scene_ids  # folds by scene: a fold is tested on objects it never saw
+    k = int(min(folds, *(len(np.unique(groups[data.y == label])) for label in (0, 1))))
     for name in models:
         X = data.features(name)
         entry: dict[str, object] = {}
         if k >= 2:
-            cv = cross_validate(X, data.y, folds=k, seed=seed, config=config)  # type: ignore[arg-type]
+            cv = cross_validate(X, data.y, folds=k, seed=seed, config=config, groups=groups)  # type: ignore
             entry["cv"] = _cv_dict(cv)
             entry["cv_oof"] = holdout_metrics(cv.oof_p_good, data.y)
         model = train(X, data.y, seed=seed, feature_names=feature_names_of(name), config=config,  # type: ignore
-                      feature_set=name)
+                      feature_set=name, groups=groups)
         entry["model"] = model
         if held is not None and len(held):
             p = score(model, held.features(name))
@@ -218,7 +221,7 @@ def fit_and_save(full: Dataset, held_full: Dataset | None, out: Path, seed: int,
             "cv": chosen.get("cv"), "holdout": {k: v for k, v in (chosen.get("holdout") or {}).items()
                                                 if k != "reliability"} or None}
     final = train(full.features(model), full.y, seed=seed, feature_names=chosen["model"].feature_names,  # type: ignore
-                  config=_calibrated(), feature_set=model, metadata=meta)  # type: ignore[arg-type]
+                  config=_calibrated(), feature_set=model, metadata=meta, groups=full.scene_ids)  # type: ignore
     out.parent.mkdir(parents=True, exist_ok=True)
     digest = save_model(final, out)
     print(f"\nfinal model: {model} ({len(final.feature_names)} features), trained on all {len(full)} samples, "
@@ -232,24 +235,50 @@ def fit_and_save(full: Dataset, held_full: Dataset | None, out: Path, seed: int,
     return results
 
 
+def dataset_path(data_dir: Path, seed: int, n_scenes: int, config: DatasetConfig, stream: int) -> Path:
+    """The cache file of one generated dataset: its name carries the seed, stream, scene count and a digest of
+    the configuration (a change of any gives another file)."""
+    import dataclasses
+    import hashlib
+
+    digest = hashlib.sha256(json.dumps(dataclasses.asdict(config), sort_keys=True).encode()).hexdigest()[:12]
+    return Path(data_dir) / f"selection_s{int(seed)}_t{int(stream)}_n{int(n_scenes)}_{digest}.npz"
+
+
+def _dataset(seed: int, n_scenes: int, jobs: int, config: DatasetConfig, stream: int, data_dir: Path | None,
+             report: TextIO) -> Dataset:
+    from .selection_data import load_dataset, save_dataset
+
+    path = None if data_dir is None else dataset_path(data_dir, seed, n_scenes, config, stream)
+    if path is not None and path.is_file():
+        print(f"loading {path}", file=report)
+        return load_dataset(path)
+    data = generate_selection_dataset(seed, n_scenes, jobs, config, stream=stream)
+    if path is not None:
+        save_dataset(data, path)
+        print(f"dataset -> {path}", file=report)
+    return data
+
+
 def train_selection(out: Path | None = None, seed: int = 0, n_scenes: int | None = None, jobs: int = 1,
                     report: TextIO = sys.stdout, *, n_holdout: int = DEFAULT_N_HOLDOUT,
                     holdout_out: Path | None = None, config: DatasetConfig = DatasetConfig(),
-                    model: str = DEFAULT_MODEL) -> Path:
+                    model: str = DEFAULT_MODEL, data_dir: Path | None = None) -> Path:
     """Generate, cross-validate, train and save the selection model (module docstring). Returns the model
     path. ``report`` receives the data summary, the CV / held-out table of both models; ``n_holdout = 0``
-    skips the held-out set."""
+    skips the held-out set. ``data_dir``: generated datasets are kept there (``dataset_path``) and a later run
+    with the same seed, scene count, configuration and stream loads them instead of simulating again."""
     from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
 
     out = Path(out) if out is not None else SHIPPED_MODEL_PATH
     n_scenes = DEFAULT_N_SCENES if n_scenes is None else int(n_scenes)
     t0 = time.perf_counter()
-    full = generate_selection_dataset(seed, n_scenes, jobs, config)
+    full = _dataset(seed, n_scenes, jobs, config, 0, data_dir, report)
     print(_summary("training data", full), file=report)
-    print(f"generated in {time.perf_counter() - t0:.0f} s with {jobs} job(s)", file=report)
+    print(f"ready in {time.perf_counter() - t0:.0f} s with {jobs} job(s)", file=report)
     held_full = None
     if n_holdout > 0:
-        held_full = generate_selection_dataset(seed, n_holdout, jobs, config, stream=HOLDOUT_STREAM)
+        held_full = _dataset(seed, n_holdout, jobs, config, HOLDOUT_STREAM, data_dir, report)
         print("\n" + _summary("held-out data", held_full), file=report)
     fit_and_save(full, held_full, out, seed, model, report, holdout_out)
     log.info("selection model written to %s in %.0f s", out, time.perf_counter() - t0)

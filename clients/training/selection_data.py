@@ -12,8 +12,9 @@ One scene per training object, on the simulated STAIR 2 (``adapters.stair2``):
    each point's candidates shuffled), each as a fast trial from the same reset (same scene, same seed;
    ``simloop.try_candidates``);
    trials stop once the object has ``good_per_object`` good and ``bad_per_object`` bad labels, after
-   ``max_trials`` (20) simulated trials, or after ``give_up_after`` (12) with no good one. The defaults keep
-   every labelled trial (20 + 20 caps, 20 trials): the labels are then a sample of the search's candidates
+   ``max_trials`` (30) simulated trials, or after ``give_up_after`` (14) with no good one. The defaults keep
+   every labelled trial (30 + 30 caps, 30 trials: a scene's search costs as much as 10-20 fast trials, so
+   each scene is tried more than seed 000's 20 times): the labels are then a sample of the search's candidates
    as they come, so a calibrated P(good) is their frequency (seed 000 section 5.4 kept 10 + 10 per object;
    ``Dataset.balanced`` still gives that balanced protocol);
 4. label rule: ``held`` (still held after the lift and the shake) -> 1; a trial that simulated and did not hold
@@ -37,6 +38,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,6 +54,8 @@ __all__ = [
     "DatasetError",
     "SceneSamples",
     "generate_selection_dataset",
+    "load_dataset",
+    "save_dataset",
     "scene_samples",
     "training_scene",
 ]
@@ -77,18 +81,18 @@ class DatasetConfig:
         good_per_object, bad_per_object: labels kept per object (seed 000 section 5.4: 10 good + 10 bad).
         max_trials: simulated trials per object at most (trials whose pre-grasp is unreachable do not count).
         max_attempts: candidates sent to ``run_trial`` per object at most, unreachable ones included.
-        give_up_after: stop an object that has no good label after this many simulated trials (plates and
-            bowls, which this simulation's hand does not lift; saves their remaining trials).
+        give_up_after: stop an object that has no good label after this many simulated trials (flat discs and
+            slabs, heavy instances; saves their remaining trials).
         search_mode: the search mode (``full``, as the service runs by default).
         classes: the object classes, cycled by scene index.
         fast: fast trials (the arm placed at the pre-grasp) or full ones.
     """
 
-    good_per_object: int = 20
-    bad_per_object: int = 20
-    max_trials: int = 20
-    max_attempts: int = 80
-    give_up_after: int = 12
+    good_per_object: int = 30
+    bad_per_object: int = 30
+    max_trials: int = 30
+    max_attempts: int = 100
+    give_up_after: int = 14
     search_mode: str = "full"
     classes: tuple[str, ...] = CLASSES
     fast: bool = True
@@ -335,3 +339,47 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
         object_ids=ids, scene_ids=ids.copy(), object_classes=classes, meta=meta,
         X_full=np.concatenate([p.X_full for p in parts]).reshape(-1, len(meta["feature_names_full"])),
     )
+
+
+_DATASET_FORMAT = "stairgrasp.selection.dataset"
+
+
+def save_dataset(data: Dataset, path: Path) -> None:
+    """Write ``data`` to ``path`` (an ``.npz``: the arrays and the metadata as JSON), for ``load_dataset``."""
+    import json
+
+    arrays = {"X": data.X, "X_cn": data.X_cn, "y": data.y, "object_ids": data.object_ids,
+              "scene_ids": data.scene_ids, "object_classes": data.object_classes.astype(str)}
+    if data.X_full is not None:
+        arrays["X_full"] = data.X_full
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:  # np.savez would append ".npz" to another suffix
+        np.savez_compressed(f, meta=np.array(json.dumps({"format": _DATASET_FORMAT, **data.meta})), **arrays)
+
+
+def load_dataset(path: Path) -> Dataset:
+    """A dataset written by ``save_dataset``; ``DatasetError`` if the file is not one or is inconsistent."""
+    import json
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+    except (OSError, ValueError, KeyError) as e:
+        raise DatasetError(f"{path}: not a selection dataset ({e})") from None
+    if meta.pop("format", None) != _DATASET_FORMAT:
+        raise DatasetError(f"{path}: not a selection dataset (format {_DATASET_FORMAT!r} expected)")
+    need = ("X", "X_cn", "y", "object_ids", "scene_ids", "object_classes")
+    if any(k not in arrays for k in need):
+        raise DatasetError(f"{path}: missing arrays {[k for k in need if k not in arrays]}")
+    n = len(arrays["y"])
+    widths = {"X": len(meta["feature_names"]), "X_cn": len(meta["feature_names_cn"]),
+              "X_full": len(meta["feature_names_full"])}
+    for k, a in arrays.items():
+        if len(a) != n or (k in widths and (a.ndim != 2 or a.shape[1] != widths[k] or not np.all(np.isfinite(a)))):
+            raise DatasetError(f"{path}: array {k} has shape {a.shape}, inconsistent with {n} samples")
+    if not np.all(np.isin(arrays["y"], (0, 1))):
+        raise DatasetError(f"{path}: labels must be 0 or 1")
+    return Dataset(X=arrays["X"], X_cn=arrays["X_cn"], y=arrays["y"].astype(np.int64),
+                   object_ids=arrays["object_ids"], scene_ids=arrays["scene_ids"],
+                   object_classes=arrays["object_classes"].astype(str), meta=meta, X_full=arrays.get("X_full"))

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import log_loss
-from sklearn.model_selection import StratifiedKFold
+from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 
@@ -186,30 +186,48 @@ def _pipeline(seed: int, config: TrainConfig, C: float | None = None) -> Pipelin
     ])
 
 
-def _oof_decision(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, C: float) -> np.ndarray:
-    """Out-of-fold decision values (n,) of an inner stratified k-fold."""
-    folds = int(min(config.inner_folds, np.bincount(y).min()))
+def _splits(X: np.ndarray, y: np.ndarray, folds: int, seed: int, groups: np.ndarray | None):
+    """Stratified k-fold splits; with ``groups`` (n,) every group's samples fall in one fold (a scene's
+    candidates share its object and cloud: split apart, a fold would be tested on near copies of its training
+    samples)."""
+    if groups is None:
+        return StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed).split(X, y)
+    return StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed).split(X, y, groups)
+
+
+def _n_folds(y: np.ndarray, groups: np.ndarray | None, wanted: int) -> int:
+    """At most ``wanted`` folds, no more than the rarer label's samples (or groups holding it)."""
+    if groups is None:
+        return int(min(wanted, np.bincount(y).min()))
+    return int(min(wanted, *(len(np.unique(groups[y == label])) for label in (0, 1))))
+
+
+def _oof_decision(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, C: float,
+                  groups: np.ndarray | None = None) -> np.ndarray:
+    """Out-of-fold decision values (n,) of an inner stratified (and grouped, with ``groups``) k-fold."""
+    folds = _n_folds(y, groups, config.inner_folds)
     z = np.zeros(len(y))
-    for tr, te in StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed).split(X, y):
+    for tr, te in _splits(X, y, folds, seed, groups):
         z[te] = _pipeline(seed, config, C).fit(X[tr], y[tr]).decision_function(X[te])
     return z
 
 
-def _fit(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig
+def _fit(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, groups: np.ndarray | None = None
          ) -> tuple[Pipeline, float, float, dict | None]:
     """The fitted pipeline and its Platt map (a, b) (1, 0 without calibration), and the calibration record."""
-    if not config.calibrate or np.bincount(y).min() < 2:
+    if not config.calibrate or np.bincount(y).min() < 2 or _n_folds(y, groups, config.inner_folds) < 2:
         return _pipeline(seed, config).fit(X, y), 1.0, 0.0, None
     losses = []
     for C in config.Cs:
-        z = _oof_decision(X, y, seed, config, C)
+        z = _oof_decision(X, y, seed, config, C, groups)
         losses.append(log_loss(y, 0.5 * (1.0 + np.tanh(0.5 * z)), labels=[0, 1]))
     C = float(config.Cs[int(np.argmin(losses))])
-    z = _oof_decision(X, y, seed, config, C)
+    z = _oof_decision(X, y, seed, config, C, groups)
     platt = LogisticRegression(C=1e6, max_iter=config.max_iter).fit(z[:, None], y)
     a, b = float(platt.coef_[0, 0]), float(platt.intercept_[0])
     record = {"method": "platt on out-of-fold decision values", "C": C, "a": a, "b": b,
-              "inner_folds": int(config.inner_folds), "Cs": [float(c) for c in config.Cs],
+              "inner_folds": int(config.inner_folds), "grouped": groups is not None,
+              "Cs": [float(c) for c in config.Cs],
               "oof_log_loss": [float(v) for v in losses]}
     return _pipeline(seed, config, C).fit(X, y), a, b, record
 
@@ -222,10 +240,13 @@ def train(
     config: TrainConfig = TrainConfig(),
     feature_set: str | None = None,
     metadata: dict | None = None,
+    groups: np.ndarray | None = None,
 ) -> SelectionModel:
     """Fit the model on features X (n, F) and labels y (n,) in {0, 1}; names the F columns. ``feature_set``
-    None = the set whose names are ``feature_names``."""
+    None = the set whose names are ``feature_names``. ``groups`` (n,): the calibration's inner folds keep each
+    group (a scene) in one fold."""
     X, y = _check_xy(X, y)
+    groups = _check_groups(groups, len(y))
     if X.shape[1] != len(feature_names):
         raise SelectionError(f"X has {X.shape[1]} columns but {len(feature_names)} feature names were given")
     if feature_set is None:
@@ -233,7 +254,7 @@ def train(
         if not matching:
             raise SelectionError(f"no feature set computes {tuple(feature_names)}")
         feature_set = matching[0]
-    pipe, a, b, record = _fit(X, y, seed, config)
+    pipe, a, b, record = _fit(X, y, seed, config, groups)
     scaler, logistic = pipe.named_steps["scale"], pipe.named_steps["logistic"]
     model = SelectionModel(
         feature_names=tuple(feature_names),
@@ -249,20 +270,33 @@ def train(
     return model
 
 
+def _check_groups(groups: np.ndarray | None, n: int) -> np.ndarray | None:
+    if groups is None:
+        return None
+    groups = np.asarray(groups)
+    if groups.shape != (n,):
+        raise SelectionError(f"groups must have shape ({n},), got {groups.shape}")
+    return groups
+
+
 def cross_validate(
-    X: np.ndarray, y: np.ndarray, folds: int = 10, seed: int = 0, config: TrainConfig = TrainConfig()
+    X: np.ndarray, y: np.ndarray, folds: int = 10, seed: int = 0, config: TrainConfig = TrainConfig(),
+    groups: np.ndarray | None = None,
 ) -> CrossValidation:
     """Stratified k-fold cross-validation (seed 000 section 6.2: 10 folds); with ``config.calibrate`` each
-    training fold chooses C and fits its Platt map on its own data (nested). ``oof_p_good`` (n,) holds every
-    sample's P(good) from the fold that did not train on it."""
+    training fold chooses C and fits its Platt map on its own data (nested). ``groups`` (n,) (e.g. the scene of
+    each sample): every group in one fold, so a fold is tested on scenes it never saw. ``oof_p_good`` (n,)
+    holds every sample's P(good) from the fold that did not train on it."""
     X, y = _check_xy(X, y)
-    if folds < 2 or np.bincount(y).min() < folds:
-        raise SelectionError(f"{folds}-fold cross-validation needs >= {folds} examples of each label")
+    groups = _check_groups(groups, len(y))
+    if folds < 2 or _n_folds(y, groups, folds) < folds:
+        raise SelectionError(f"{folds}-fold cross-validation needs >= {folds} examples of each label"
+                             + (" in distinct groups" if groups is not None else ""))
     test_acc, train_acc, fp, fn, brier = [], [], [], [], []
     oof = np.zeros(len(y))
-    splitter = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
-    for train_idx, test_idx in splitter.split(X, y):
-        pipe, a, b, _ = _fit(X[train_idx], y[train_idx], seed, config)
+    for train_idx, test_idx in _splits(X, y, folds, seed, groups):
+        pipe, a, b, _ = _fit(X[train_idx], y[train_idx], seed, config,
+                             None if groups is None else groups[train_idx])
 
         def p_good(rows: np.ndarray) -> np.ndarray:
             return 0.5 * (1.0 + np.tanh(0.5 * (a * pipe.decision_function(X[rows]) + b)))
@@ -273,18 +307,18 @@ def cross_validate(
         truth = y[test_idx]
         test_acc.append(np.mean(pred == truth))
         train_acc.append(np.mean((p_good(train_idx) >= 0.5) == y[train_idx]))
-        fp.append(np.mean(pred[truth == 0] == 1))
-        fn.append(np.mean(pred[truth == 1] == 0))
+        fp.append(np.mean(pred[truth == 0] == 1) if np.any(truth == 0) else np.nan)  # a grouped fold may
+        fn.append(np.mean(pred[truth == 1] == 0) if np.any(truth == 1) else np.nan)  # hold one label only
         brier.append(brier_score(p_test, truth))
     return CrossValidation(
         folds=folds,
         test_accuracy=float(np.mean(test_acc)),
         train_accuracy=float(np.mean(train_acc)),
-        false_positive_rate=float(np.mean(fp)),
-        false_negative_rate=float(np.mean(fn)),
+        false_positive_rate=float(np.nanmean(fp)),
+        false_negative_rate=float(np.nanmean(fn)),
         fold_test_accuracy=np.array(test_acc),
         brier=float(np.mean(brier)),
-        balanced_accuracy=float(1.0 - 0.5 * (np.mean(fp) + np.mean(fn))),
+        balanced_accuracy=float(1.0 - 0.5 * (np.nanmean(fp) + np.nanmean(fn))),
         oof_p_good=oof,
     )
 
