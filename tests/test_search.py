@@ -266,9 +266,11 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
     assert f.kept + f.no_free_opening == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
 
 
-def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene) -> None:
-    """The batched hand stage (voxel pre-classification, coal for the rest, batched self-collision) finds, for
-    every arm configuration and spread, the same smallest free opening as ``smallest_opening``."""
+@pytest.mark.parametrize("field", [False, True])
+def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: bool) -> None:
+    """The batched hand stage (voxel pre-classification, with or without the distance field, coal for the rest,
+    batched self-collision) finds, for every arm configuration and spread, the same smallest free opening as
+    ``smallest_opening``."""
     from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
     from stairgrasp.services.search.openings import HandTable, free_openings, smallest_opening
 
@@ -289,7 +291,9 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene) -> None
     T = np.array([wam.fk_arm(x) for x in q_arms])
     table = HandTable(wam, hand.spread_names, hand.opening_steps)
     standoff = 0.04  # palms on the surface backed off 4 cm: a mix of free and blocked openings
-    found = free_openings(wam, obstacle, VoxelGrid.from_obstacle(obstacle), ShapeTable(wam.hand_geometries(), 0.01),
+    grid = VoxelGrid.from_obstacle(obstacle)
+    grid = grid.with_distance() if field else grid
+    found = free_openings(wam, obstacle, grid, ShapeTable(wam.hand_geometries(), 0.01),
                            q_arms, T, hand.spread_names, hand.opening_steps, table, standoff)
     for n, (x, T_palm) in enumerate(zip(q_arms, T)):
         for s, spread in enumerate(hand.spread_names):
@@ -322,9 +326,11 @@ def test_roll_that_moves_the_palm_is_re_solved_with_the_roll_locked() -> None:
 
 def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_scene) -> None:
     """A cloud spanning a room (a sparse 4 x 4 m floor 0.3 m below the pedestal) does not fit a dense grid:
-    the grid then covers the hand's reach around the grasp points only, with the same answers."""
+    the hand's grid then covers its reach around the grasp points only (with a distance field; the faces the
+    region did not cut are known to hide nothing), the arm's adds a coarsened grid of the whole room, with the
+    same answers."""
     from stairgrasp.services.robot_model.voxels import VoxelGrid
-    from stairgrasp.services.search.expand import _voxel_grid
+    from stairgrasp.services.search.expand import _voxel_grids
     from stairgrasp.services.search.openings import HandTable
 
     obstacle, points = wam_scene
@@ -334,15 +340,18 @@ def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_sce
     room = obstacle_from_points(np.vstack((box, floor)), 0.01)
     assert VoxelGrid.from_obstacle(room) is None
     table = HandTable(wam, wam.hand.spread_names, wam.hand.opening_steps)
-    grid = _voxel_grid(room, points, wam, table, 0.04)
-    assert grid is not None and not grid.complete
-    keys = []
+    grid, arm_grids = _voxel_grids(room, points, wam, table, 0.04)
+    assert grid is not None and not grid.complete and grid.distance is not None
+    assert grid.unknown[0, 2] and not grid.unknown[1, 2]  # the floor is cut away below; nothing lies above
+    assert arm_grids[0] is grid and arm_grids[1].complete and not arm_grids[1].exact
+    keys, funnels = [], []
     for limit in (0, 10**9):
         r = expand(points, room, wam, config=SearchConfig(grid_min_configs=limit))
         keys.append(candidate_keys(r.candidates))
+        funnels.append({k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")})
         for c in r.candidates[::7]:
             assert not wam.in_collision(wam.q_full(c.q_arm, c.q_hand), room, standoff=r.contact_margin)
-    assert keys[0] == keys[1] and keys[0]
+    assert keys[0] == keys[1] and keys[0] and funnels[0] == funnels[1]
 
 
 # ---------------------------------------------------------------------------- seed 002's proposal planners

@@ -39,6 +39,7 @@ import pinocchio as pin
 from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
+from stairgrasp.services.robot_model.distance_field import SphereTable
 from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid
 
 __all__ = ["CollisionReport", "Obstacle", "RobotModel", "obstacle_from_points"]
@@ -194,6 +195,7 @@ class RobotModel:
         self._arm_shape_table: ShapeTable | None = None
         self._hand_shape_table: ShapeTable | None = None
         self._spheres: tuple[np.ndarray, np.ndarray] | None = None
+        self._cover_spheres: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._fk_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see hand_self_collisions
         self._chains: dict[tuple[int, ...], list[tuple] | None] = {}  # see _revolute_chain (read-only once built)
         hand_set = set(self.hand_geom_ids)
@@ -474,17 +476,20 @@ class RobotModel:
             return True
         return include_self and self._self_collides("arm")
 
-    def arm_collisions(self, q_fulls: np.ndarray, obstacle: Obstacle, voxels: VoxelGrid | None = None,
+    def arm_collisions(self, q_fulls: np.ndarray, obstacle: Obstacle,
+                       voxels: VoxelGrid | Sequence[VoxelGrid] | None = None,
                        geom_ids: Sequence[int] | None = None, include_self: bool = True) -> np.ndarray:
         """``arm_in_collision`` for many configurations (B, nq) at once: (B,) bool, the same answers.
 
-        With ``voxels`` (``VoxelGrid.from_obstacle(obstacle)``) the geoms are first classified in numpy and
-        coal is asked only where that is not conclusive; self pairs whose bounding spheres are apart are not
-        asked at all."""
+        With ``voxels`` (``VoxelGrid.from_obstacle(obstacle)``, or several grids of it tried in turn, e.g. a
+        region grid then a coarse grid of the whole scene) the geoms are first classified in numpy and coal is
+        asked only where that is not conclusive; self pairs whose bounding spheres are apart are not asked at
+        all."""
         Q = np.asarray(q_fulls, dtype=np.float64).reshape(-1, self.model.nq)
         ids = list(self.arm_geom_ids if geom_ids is None else geom_ids)
         hit = np.zeros(Q.shape[0], dtype=bool)
-        if voxels is None or not ids:
+        grids = [] if voxels is None else [voxels] if isinstance(voxels, VoxelGrid) else list(voxels)
+        if not grids or not ids:
             for b, q in enumerate(Q):
                 hit[b] = self.arm_in_collision(q, obstacle, ids, include_self)
             return hit
@@ -492,8 +497,8 @@ class RobotModel:
         R, t = self._placements(Q, arm)
         pos = [arm.index(i) for i in ids]
         shape_ids = np.tile(pos, Q.shape[0])
-        verdict = self._arm_shapes().classify(voxels, shape_ids, R[:, pos].reshape(-1, 3, 3),
-                                              t[:, pos].reshape(-1, 3)).reshape(-1, len(ids))
+        verdict = self._arm_shapes().classify_all(grids, shape_ids, R[:, pos].reshape(-1, 3, 3),
+                                                  t[:, pos].reshape(-1, 3)).reshape(-1, len(ids))
         hit |= np.any(verdict == HIT, axis=1)
         for b in np.flatnonzero(~hit & np.any(verdict == UNKNOWN, axis=1)):
             self._update(Q[b])
@@ -627,15 +632,39 @@ class RobotModel:
 
     def _spheres_meet(self, R: np.ndarray, t: np.ndarray, geom_ids: list[int],
                       pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        """(B,) True where any pair (geom ids a (P,), b (P,)) has bounding spheres that meet, with geoms placed
-        at R (B, G, 3, 3), t (B, G, 3) in ``geom_ids`` order."""
+        """(B,) True where any pair (geom ids a (P,), b (P,)) may touch, with geoms placed at R (B, G, 3, 3),
+        t (B, G, 3) in ``geom_ids`` order: their bounding spheres meet, and so do two of their covering sphere
+        sets (``distance_field.sphere_cover``, 2 cm apart); False means the pair is certainly apart."""
         centre, radius = self._bounding_spheres()
         index = {g: n for n, g in enumerate(geom_ids)}
         a = np.array([index[i] for i in pairs[0]], dtype=np.int64)
         b = np.array([index[i] for i in pairs[1]], dtype=np.int64)
         c = (R @ centre[list(geom_ids)][None, :, :, None])[..., 0] + t  # (B, G, 3)
         d = np.linalg.norm(c[:, a] - c[:, b], axis=-1)
-        return np.any(d <= radius[pairs[0]] + radius[pairs[1]] + 1e-6, axis=1)
+        meet = d <= radius[pairs[0]] + radius[pairs[1]] + 1e-6  # (B, P)
+        rows, which = np.nonzero(meet)
+        out = np.zeros(R.shape[0], dtype=bool)
+        covers = self._covers()
+        for p in np.unique(which).tolist():
+            at = rows[which == p]
+            at = at[~out[at]]
+            if at.size == 0:
+                continue
+            (ca, ra), (cb, rb) = covers[int(pairs[0][p])], covers[int(pairs[1][p])]
+            Pa = ca @ np.swapaxes(R[at, a[p]], 1, 2)  # (n, Sa, 3), relative to geom a's origin
+            Pb = cb @ np.swapaxes(R[at, b[p]], 1, 2) + (t[at, b[p]] - t[at, a[p]])[:, None, :]  # (n, Sb, 3)
+            d2 = (np.sum(Pa * Pa, axis=-1)[:, :, None] + np.sum(Pb * Pb, axis=-1)[:, None, :]
+                  - 2.0 * (Pa @ np.swapaxes(Pb, 1, 2)))  # (n, Sa, Sb) squared centre distances
+            reach = ra[:, None] + rb[None, :] + 1e-6
+            out[at[np.any(d2 <= reach * reach, axis=(1, 2))]] = True
+        return out
+
+    def _covers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per geom: outer spheres (centres (S, 3) in the geom frame, radii (S,) [m]) whose union contains it."""
+        if self._cover_spheres is None:
+            table = SphereTable([o.geometry for o in self.collision_model.geometryObjects], spacing=0.02)
+            self._cover_spheres = table.outer
+        return self._cover_spheres
 
     def _bounding_spheres(self) -> tuple[np.ndarray, np.ndarray]:
         """Per geom: a sphere (centre (n, 3) in the geom frame, radius (n,) [m]) that contains it."""

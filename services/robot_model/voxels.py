@@ -27,7 +27,7 @@ import numpy as np
 from stairgrasp.services.robot_model.distance_field import DistanceField, SphereTable
 from stairgrasp.services.robot_model.errors import RobotModelError
 
-__all__ = ["FREE", "HIT", "UNKNOWN", "ShapeTable", "VoxelGrid"]
+__all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells"]
 
 FREE, HIT, UNKNOWN = 0, 1, 2
 _AABB_GROWTH = 1e-5  # [m] cells this close to a shape's AABB count as touching it
@@ -49,6 +49,8 @@ class VoxelGrid:
         unknown: (2, 3) bool, per axis whether the region cut the octree's cells below the grid's first cell
             (row 0) or beyond its last (row 1): only there does the grid's outside hold cells it does not show
             (None: ``complete`` says it for every face).
+        exact: the cells are the octree's; otherwise (``coarsen``) each holds several and is occupied when any
+            of them is, so the grid only tells FREE shapes.
         distance: the grid's ``DistanceField`` (``with_distance``), or None: ``ShapeTable.classify`` then uses the
             voxel tests only.
     """
@@ -60,6 +62,7 @@ class VoxelGrid:
     complete: bool = True
     distance: DistanceField | None = None
     unknown: np.ndarray | None = None
+    exact: bool = True
 
     def unknown_faces(self) -> np.ndarray:
         """(2, 3) bool: the faces beyond which the grid's outside may hold occupied cells (see ``unknown``)."""
@@ -71,32 +74,36 @@ class VoxelGrid:
         """This grid with its distance field (one or two exact distance transforms of the grid, padded)."""
         if self.distance is not None:
             return self
+        if not self.exact:
+            raise RobotModelError("a coarsened grid has no distance field: its cells are not the octree's")
         return replace(self, distance=DistanceField.from_occupancy(self.occupied, self.index_min, self.resolution,
                                                                    self.complete, unknown=self.unknown_faces()))
 
     @classmethod
     def from_obstacle(cls, obstacle: object, region: tuple[np.ndarray, np.ndarray] | None = None,
-                      max_cells: int = _MAX_CELLS) -> "VoxelGrid | None":
+                      max_cells: int = _MAX_CELLS, coarsen: int = 1) -> "VoxelGrid | None":
         """The grid of an octree obstacle (a ``coal.CollisionObject`` or a bare ``coal.OcTree``) placed at the
         world origin, over its occupied cells or only those in ``region`` ((3,) lo, (3,) hi world corners
-        [m]); None for any other obstacle or when the grid would exceed ``max_cells``."""
-        if isinstance(obstacle, coal.CollisionObject):
-            tf = obstacle.getTransform()
-            if not (np.array_equal(tf.getRotation(), np.eye(3)) and not np.any(tf.getTranslation())):
-                return None
-            geometry = obstacle.collisionGeometry()
-        else:
-            geometry = obstacle
-        if not isinstance(geometry, coal.OcTree):
-            return None
-        res = float(geometry.getResolution())
-        boxes = np.array(geometry.toBoxes().tolist(), dtype=np.float64).reshape(-1, 6)  # x, y, z, size, occ, thres
-        boxes = boxes[boxes[:, 4] >= boxes[:, 5]]
-        if boxes.shape[0] == 0:
-            return cls(res, np.zeros(3, np.int64), np.zeros((1, 1, 1), bool), np.zeros((2, 2, 2), np.int32))
-        n_side = np.rint(boxes[:, 3] / res).astype(np.int64)  # cells per box side (pruned nodes: 2^k)
-        lo = np.floor(boxes[:, :3] / res + 1e-6 - n_side[:, None] / 2).astype(np.int64)  # first cell index
-        hi = lo + n_side[:, None]  # one past the last
+        [m]); None for any other obstacle or when the grid would exceed ``max_cells``. With ``coarsen`` > 1 the
+        grid's cells are that many octree cells a side, occupied when any of theirs is (``exact`` False: it
+        only tells shapes that are FREE)."""
+        cells = octree_cells(obstacle)
+        return None if cells is None else cls.from_cells(cells, region, max_cells, coarsen)
+
+    @classmethod
+    def from_cells(cls, cells: "OctreeCells", region: tuple[np.ndarray, np.ndarray] | None = None,
+                   max_cells: int = _MAX_CELLS, coarsen: int = 1) -> "VoxelGrid | None":
+        """``from_obstacle`` on the octree's cells (``octree_cells``), read once for several grids."""
+        if coarsen < 1:
+            raise RobotModelError(f"coarsen must be >= 1 cell, got {coarsen}")
+        res = cells.resolution * coarsen
+        if cells.lo.shape[0] == 0:
+            return cls(res, np.zeros(3, np.int64), np.zeros((1, 1, 1), bool), np.zeros((2, 2, 2), np.int32),
+                       exact=coarsen == 1)
+        lo, hi, n_side = cells.lo, cells.hi, cells.n_side
+        if coarsen > 1:  # the coarse cells covering each node
+            lo, hi = lo // coarsen, -((-hi) // coarsen)
+            n_side = np.where(np.all(hi - lo == 1, axis=1), 1, 2)
         index_min, index_max = lo.min(axis=0), hi.max(axis=0)
         complete = True
         unknown = np.zeros((2, 3), dtype=bool)
@@ -121,7 +128,7 @@ class VoxelGrid:
             occ[i0:i1, j0:j1, k0:k1] = True  # a pruned node (several cells a side)
         prefix = np.zeros(tuple(shape + 1), dtype=np.int32)
         prefix[1:, 1:, 1:] = occ.cumsum(0, dtype=np.int32).cumsum(1, dtype=np.int32).cumsum(2, dtype=np.int32)
-        return cls(res, index_min, occ, prefix, complete, unknown=unknown)
+        return cls(res, index_min, occ, prefix, complete, unknown=unknown, exact=coarsen == 1)
 
     def count(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Occupied cells (M,) meeting the world boxes [lo, hi] (M, 3) [m] (closed boxes); on a region grid, a
@@ -199,8 +206,9 @@ class ShapeTable:
 
     def aabb(self, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World AABBs (lo, hi) (M, 3) of shapes (M,) placed at rotations R (M, 3, 3), translations t (M, 3)."""
-        c = t + (R @ self.centre[shape_ids][:, :, None])[:, :, 0]
-        half = (np.abs(R) @ self.core[shape_ids][:, :, None])[:, :, 0] + (self.round[shape_ids] + _AABB_GROWTH)[:, None]
+        c = t + np.einsum("mij,mj->mi", R, self.centre[shape_ids])
+        half = (np.einsum("mij,mj->mi", np.abs(R), self.core[shape_ids])
+                + (self.round[shape_ids] + _AABB_GROWTH)[:, None])
         return c - half, c + half
 
     def classify(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -212,7 +220,7 @@ class ShapeTable:
         lo, hi = self.aabb(shape_ids, R, t)
         verdict = np.where(grid.count(lo, hi) > 0, UNKNOWN, FREE).astype(np.int8)
         m = np.flatnonzero(verdict == UNKNOWN)
-        if m.size:
+        if m.size and grid.exact:
             if grid.distance is not None:
                 verdict[m[self.spheres.hits(grid.distance, shape_ids[m], R[m], t[m], exact=False)]] = HIT
             else:
@@ -225,7 +233,7 @@ class ShapeTable:
         one (the exact bound) or an interior sample lies in an occupied cell."""
         shape_ids = np.asarray(shape_ids, dtype=np.int64)
         verdict = np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
-        if grid.distance is None:
+        if grid.distance is None or not grid.exact:
             return verdict
         free = self.spheres.frees(grid.distance, shape_ids, R, t)
         verdict[free] = FREE
@@ -235,6 +243,18 @@ class ShapeTable:
             rest = np.flatnonzero(~hit)
             hit[rest[self._sample_hits(grid, shape_ids[m[rest]], R[m[rest]], t[m[rest]])]] = True
             verdict[m[hit]] = HIT
+        return verdict
+
+    def classify_all(self, grids: Sequence[VoxelGrid], shape_ids: np.ndarray, R: np.ndarray,
+                     t: np.ndarray) -> np.ndarray:
+        """``classify`` against each grid in turn, each on what the ones before it left UNKNOWN."""
+        shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        verdict = np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
+        for grid in grids:
+            m = np.flatnonzero(verdict == UNKNOWN)
+            if m.size == 0:
+                break
+            verdict[m] = self.classify(grid, shape_ids[m], R[m], t[m])
         return verdict
 
     def _sample_hits(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -248,6 +268,37 @@ class ShapeTable:
             points = S @ np.swapaxes(R[m], 1, 2) + t[m, None, :]  # (m, S, 3)
             hit[m[grid.occupied_at(points).any(axis=1)]] = True
         return hit
+
+
+@dataclass(frozen=True)
+class OctreeCells:
+    """An octree's occupied nodes as cell-index boxes: first cell (N, 3) int, one past the last (N, 3) int,
+    cells a side (N,) int (pruned nodes: 2^k), on the grid of ``resolution`` [m]."""
+
+    resolution: float
+    lo: np.ndarray
+    hi: np.ndarray
+    n_side: np.ndarray
+
+
+def octree_cells(obstacle: object) -> OctreeCells | None:
+    """The occupied nodes of an octree obstacle (a ``coal.CollisionObject`` at the world origin or a bare
+    ``coal.OcTree``); None for any other obstacle."""
+    if isinstance(obstacle, coal.CollisionObject):
+        tf = obstacle.getTransform()
+        if not (np.array_equal(tf.getRotation(), np.eye(3)) and not np.any(tf.getTranslation())):
+            return None
+        geometry = obstacle.collisionGeometry()
+    else:
+        geometry = obstacle
+    if not isinstance(geometry, coal.OcTree):
+        return None
+    res = float(geometry.getResolution())
+    boxes = np.asarray(geometry.toBoxes(), dtype=np.float64).reshape(-1, 6)  # x, y, z, size, occupancy, threshold
+    boxes = boxes[boxes[:, 4] >= boxes[:, 5]]
+    n_side = np.rint(boxes[:, 3] / res).astype(np.int64)  # cells per box side (pruned nodes: 2^k)
+    lo = np.floor(boxes[:, :3] / res + 1e-6 - n_side[:, None] / 2).astype(np.int64)  # first cell index
+    return OctreeCells(res, lo, lo + n_side[:, None], n_side)
 
 
 def _grid_points(half: np.ndarray, spacing: float, max_samples: int) -> np.ndarray:

@@ -35,7 +35,7 @@ import numpy as np
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
 from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
 from stairgrasp.services.robot_model.candidate import Candidate, Funnel
-from stairgrasp.services.robot_model.voxels import VoxelGrid
+from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
 from stairgrasp.services.search.directions import approach_direction, azimuth, palm_matches
 from stairgrasp.services.search.errors import SearchError
@@ -193,10 +193,10 @@ def expand(
     rec = _roll_all(model, points, configs, rolls[in_limits], config, counts, clock)
     # the voxel pre-classification pays for its grid (a few ms, counted in ms_arm_collision) only on a large
     # search (full mode)
-    voxels = None
+    voxels, arm_grids = None, None
     if obstacle is not None and len(rec.config) >= config.grid_min_configs:
-        voxels = clock.run("arm_collision", _voxel_grid, obstacle, points, model, table,
-                           standoff + float(standoffs.max()))
+        voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table,
+                                      standoff + float(standoffs.max()))
     # one arm check per distinct roll-independent part of q_arm
     # (at the first roll that has it, as a roll-by-roll search would)
     _, first, rec_check = np.unique(rec.q_arm[:, :roll_k], axis=0, return_index=True, return_inverse=True)
@@ -205,7 +205,7 @@ def expand(
     if len(first):
         check_q = np.tile(model.q_full(home, q_hand_open), (len(first), 1))
         check_q[:, model.arm_idx_q] = rec.q_arm[first]
-        arm_hit = clock.run("arm_collision", model.arm_collisions, check_q, obstacle, voxels, arm_fixed,
+        arm_hit = clock.run("arm_collision", model.arm_collisions, check_q, obstacle, arm_grids, arm_fixed,
                             not arm_rolled_ids)
     arm_free = ~arm_hit[rec_check]
     if arm_rolled_ids:
@@ -281,20 +281,32 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
     return start
 
 
-def _voxel_grid(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: HandTable,
-                standoff: float) -> VoxelGrid | None:
-    """The octree's voxel grid with its distance field; for a scene too large for a dense grid, the grid of the
-    region the hand can reach around the grasp points (arm checks then mostly fall back to coal); None when
-    neither fits."""
-    grid = VoxelGrid.from_obstacle(obstacle)
+def _voxel_grids(obstacle: Obstacle, points: np.ndarray, model: RobotModel, table: HandTable,
+                 standoff: float) -> tuple[VoxelGrid | None, list[VoxelGrid] | None]:
+    """The grid for the hand checks and the grids for the arm's. The octree's voxel grid with its distance field
+    serves both; for a scene too large for a dense grid, the hand's is the grid of the region the hand can reach
+    around the grasp points, and the arm's that grid then the whole scene's at the finest coarsened cells that
+    fit (which tells only FREE); None when nothing fits."""
+    cells = octree_cells(obstacle)
+    if cells is None:
+        return None, None
+    grid = VoxelGrid.from_cells(cells)
     if grid is not None:
-        return grid.with_distance()
+        grid = grid.with_distance()
+        return grid, [grid]
     shapes = model.hand_shapes()
     bound = np.linalg.norm(shapes.core, axis=1) + shapes.round + np.linalg.norm(shapes.centre, axis=1)  # (J,)
     reach = max(float(np.max(np.linalg.norm(T[:, :3, 3], axis=1) + bound)) for _, T, _ in table.entries.values())
     margin = reach + standoff + 0.01
-    grid = VoxelGrid.from_obstacle(obstacle, (points.min(axis=0) - margin, points.max(axis=0) + margin))
-    return None if grid is None else grid.with_distance()
+    region = VoxelGrid.from_cells(cells, (points.min(axis=0) - margin, points.max(axis=0) + margin))
+    region = None if region is None else region.with_distance()
+    coarse = None
+    for factor in (2, 4, 8, 16):
+        coarse = VoxelGrid.from_cells(cells, coarsen=factor)
+        if coarse is not None:
+            break
+    arm = [g for g in (region, coarse) if g is not None]
+    return region, arm or None
 
 
 def _roll_all(model: RobotModel, points: np.ndarray,

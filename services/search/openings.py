@@ -57,8 +57,9 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             if voxels is None:
                 v[todo] = UNKNOWN
             else:
-                R = R_palm[todo] @ T_palm_geom[:3, :3]
-                t = R_palm[todo] @ T_palm_geom[:3, 3] + t_palm[todo]
+                Rp = R_palm[todo]
+                R = (Rp.reshape(-1, 3) @ T_palm_geom[:3, :3]).reshape(-1, 3, 3)  # one (3n, 3) product
+                t = np.einsum("nij,j->ni", Rp, T_palm_geom[:3, 3]) + t_palm[todo]
                 v[todo] = shapes.classify(voxels, np.full(todo.size, j), R, t)
         return v
 
@@ -77,8 +78,8 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
             r_u = rows[unsure[n_u]]
             Tg = np.stack([g[2] for g in geoms])[c_u]  # (u, 4, 4)
-            R = R_palm[r_u] @ Tg[:, :3, :3]
-            t = (R_palm[r_u] @ Tg[:, :3, 3:4])[..., 0] + t_palm[r_u]
+            R = np.einsum("nij,njk->nik", R_palm[r_u], Tg[:, :3, :3])
+            t = np.einsum("nij,nj->ni", R_palm[r_u], Tg[:, :3, 3]) + t_palm[r_u]
             refined = shapes.refine(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
             V[unsure[n_u], c_u] = refined
             for c in np.unique(c_u).tolist():

@@ -1,0 +1,176 @@
+"""The distance-field checks (``robot_model.distance_field``) and what search builds on them: bounds that hold
+against a brute-force distance to the octree's cubes, sphere sets that cover and fill their shapes, shape
+verdicts that never contradict coal (whole grids, region grids, coarsened grids), batched placements equal to
+pinocchio's, and a search whose candidates and funnel are exactly the coal-only search's."""
+
+from __future__ import annotations
+
+import coal
+import numpy as np
+import pinocchio as pin
+import pytest
+from test_robot_model import _cloud, stair2  # noqa: F401 (the fixture)
+
+from stairgrasp.services.robot_model import RobotModel, obstacle_from_points
+from stairgrasp.services.robot_model.distance_field import DistanceField, SphereTable, sphere_cover
+from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
+
+SHAPES = [coal.Box(0.11, 0.089, 0.08), coal.Box(0.05, 0.025, 0.024), coal.Capsule(0.0115, 0.047),
+          coal.Capsule(0.0105, 0.029), coal.Sphere(0.04), coal.Cylinder(0.04, 0.05)]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(40)
+    obstacle = obstacle_from_points(_cloud(rng), 0.01)
+    boxes = np.asarray(obstacle.collisionGeometry().toBoxes())
+    boxes = boxes[boxes[:, 4] >= boxes[:, 5]]
+    return obstacle, boxes
+
+
+def _cube_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Exact distance (M,) from points (M, 3) to the union of the octree's occupied cubes (brute force)."""
+    out = np.empty(len(points))
+    half = boxes[:, 3] / 2
+    for m, p in enumerate(points):
+        gap = np.maximum(0.0, np.abs(p[None, :] - boxes[:, :3]) - half[:, None])
+        out[m] = np.sqrt(np.min(np.sum(gap * gap, axis=1)))
+    return out
+
+
+def _poses(rng: np.random.Generator, n: int, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    R = np.array([pin.Quaternion(*q / np.linalg.norm(q)).toRotationMatrix() for q in rng.normal(size=(n, 4))])
+    return R, rng.uniform(lo, hi, (n, 3))
+
+
+def _coal_truth(obstacle, ids, R, t) -> np.ndarray:
+    request, result = coal.CollisionRequest(), coal.CollisionResult()
+    octree, tf = obstacle.collisionGeometry(), obstacle.getTransform()
+    truth = np.empty(len(ids), dtype=bool)
+    for m in range(len(ids)):
+        result.clear()
+        truth[m] = coal.collide(SHAPES[ids[m]], coal.Transform3s(R[m], t[m]), octree, tf, request, result)
+    return truth
+
+
+def test_bounds_hold_against_the_exact_distance_to_the_cubes(scene) -> None:
+    obstacle, boxes = scene
+    rng = np.random.default_rng(41)
+    grid = VoxelGrid.from_obstacle(obstacle)
+    region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    assert not region.complete and region.unknown.any() and not region.unknown.all()
+    points = np.vstack((rng.uniform([0.25, -0.35, 0.65], [0.95, 0.35, 1.2], (1500, 3)),
+                        boxes[rng.choice(len(boxes), 300), :3] + rng.normal(0.0, 0.01, (300, 3)),
+                        rng.uniform([-1.0, -1.0, 0.0], [2.0, 1.0, 2.0], (200, 3))))  # far outside
+    truth = _cube_distance(points, boxes)
+    for g in (grid, region):
+        field = g.with_distance().distance
+        lower, upper, cheap = field.lower(points), field.upper(points), field.upper(points, exact=False)
+        assert np.all(lower <= truth + 1e-12)
+        if g is grid:  # the upper bounds use the grid's own cubes: on a region grid, the truth may be nearer
+            assert np.all(upper >= truth - 1e-12) and np.all(cheap >= upper - 1e-12)
+            near = truth < 0.05
+            assert np.mean(truth[near] - lower[near]) < 0.012  # about a cell of slack near the surface
+    inside = boxes[:, :3]  # every occupied node's centre: distance 0 both ways
+    field = grid.with_distance().distance
+    assert np.all(field.lower(inside) == 0.0) and np.all(field.upper(inside) == 0.0)
+    empty = DistanceField.from_occupancy(np.zeros((3, 3, 3), bool), np.zeros(3), 0.01)
+    assert np.all(np.isinf(empty.lower(points[:5]))) and np.all(np.isinf(empty.upper(points[:5])))
+
+
+@pytest.mark.parametrize("shape", range(len(SHAPES)))
+def test_outer_spheres_cover_and_inner_spheres_fill_the_shape(shape: int) -> None:
+    g = SHAPES[shape]
+    c_out, r_out, c_in, r_in = sphere_cover(g, 0.01)
+    rng = np.random.default_rng(42 + shape)
+    lo, hi = _local_box(g)
+    p = rng.uniform(lo, hi, (20000, 3))
+    p = p[_inside(g, p)]
+    d = np.linalg.norm(p[:, None, :] - c_out[None], axis=-1)
+    assert np.all(np.any(d <= r_out[None, :] + 1e-12, axis=1))  # every point of the shape in an outer sphere
+    assert len(c_in) >= 1
+    u = rng.normal(size=(len(c_in), 200, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    rim = c_in[:, None, :] + (r_in[:, None, None] - 1e-9) * u  # points on the inner spheres
+    assert np.all(_inside(g, rim.reshape(-1, 3)))
+
+
+def _local_box(g) -> tuple[np.ndarray, np.ndarray]:
+    g.computeLocalAABB()
+    return np.asarray(g.aabb_local.min_), np.asarray(g.aabb_local.max_)
+
+
+def _inside(g, p: np.ndarray) -> np.ndarray:
+    if isinstance(g, coal.Box):
+        return np.all(np.abs(p) <= np.asarray(g.halfSide), axis=1)
+    if isinstance(g, coal.Sphere):
+        return np.linalg.norm(p, axis=1) <= g.radius
+    if isinstance(g, coal.Capsule):
+        z = np.clip(p[:, 2], -g.halfLength, g.halfLength)
+        return np.linalg.norm(p - np.c_[np.zeros((len(p), 2)), z], axis=1) <= g.radius
+    return (np.hypot(p[:, 0], p[:, 1]) <= g.radius) & (np.abs(p[:, 2]) <= g.halfLength)  # cylinder
+
+
+def test_verdicts_never_contradict_coal_on_random_poses(scene) -> None:
+    """Whole grid with its field (classify, then refine), a region grid with its field, a coarsened grid: no
+    FREE that coal finds in contact, no HIT that it finds free; each decides more than the voxel tests alone."""
+    obstacle, _ = scene
+    rng = np.random.default_rng(43)
+    n = 3000
+    ids = rng.integers(0, len(SHAPES), n)
+    R, t = _poses(rng, n, [0.45, -0.15, 0.68], [0.75, 0.15, 1.05])
+    truth = _coal_truth(obstacle, ids, R, t)
+    table = ShapeTable(SHAPES, spacing=0.01)
+    grid = VoxelGrid.from_obstacle(obstacle)
+    region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    decided = {}
+    for name, g in (("voxels", grid), ("field", grid.with_distance()), ("region", region.with_distance()),
+                    ("coarse", VoxelGrid.from_obstacle(obstacle, coarsen=4))):
+        verdict = table.classify(g, ids, R, t)
+        if g.distance is not None:
+            m = np.flatnonzero(verdict == UNKNOWN)
+            verdict[m] = table.refine(g, ids[m], R[m], t[m])
+        assert not np.any(truth[verdict == FREE]), name
+        assert np.all(truth[verdict == HIT]), name
+        decided[name] = int(np.count_nonzero(verdict != UNKNOWN))
+    assert decided["field"] > decided["voxels"] + 300
+    assert decided["region"] > 600 and decided["coarse"] > 500, decided
+    assert not np.any(table.classify(VoxelGrid.from_obstacle(obstacle, coarsen=4), ids, R, t) == HIT)
+    # the sphere tests alone, on the same poses
+    spheres = SphereTable(SHAPES, 0.01)
+    field = grid.with_distance().distance
+    free, hit = spheres.frees(field, ids, R, t), spheres.hits(field, ids, R, t)
+    assert not np.any(truth[free]) and np.all(truth[hit]) and free.sum() > 500 and hit.sum() > 500
+
+
+def test_batched_placements_equal_pinocchio(stair2: RobotModel) -> None:
+    rng = np.random.default_rng(44)
+    Q = np.array([stair2.q_full(rng.uniform(stair2.arm_lower, stair2.arm_upper),
+                                stair2.hand.joint_values("balanced", rng.uniform())) for _ in range(40)])
+    ids = list(range(len(stair2.geom_names)))
+    R, t = stair2._placements(Q, ids)
+    R_pin, t_pin = stair2._placements_pinocchio(Q, ids)
+    np.testing.assert_allclose(R, R_pin, atol=1e-12)
+    np.testing.assert_allclose(t, t_pin, atol=1e-12)
+
+
+def _keys(candidates) -> list[tuple]:
+    return [(c.point_index, c.spread, c.opening, c.standoff, c.q_arm.tobytes(), c.q_hand.tobytes(),
+             c.T_world_palm.tobytes()) for c in candidates]
+
+
+def test_search_with_the_field_keeps_exactly_the_coal_candidates(stair2: RobotModel) -> None:
+    """The bench's box scene (``bench search``), 6 of its grasp points: the search through the grid and its
+    distance field keeps the same candidates in the same order, with the same funnel, as the search that asks
+    coal every check."""
+    from stairgrasp.clients.bench.search import box_scene
+    from stairgrasp.services.search import SearchConfig, expand
+
+    scene = box_scene(np.random.default_rng(0), 0.75, (0.55, 0.0), (0.06, 0.08, 0.12))
+    obstacle = obstacle_from_points(scene.cloud, 0.01)
+    points = scene.grasp_points[:6]
+    fast = expand(points, obstacle, stair2, config=SearchConfig(mode="full", grid_min_configs=0))
+    exact = expand(points, obstacle, stair2, config=SearchConfig(mode="full", grid_min_configs=10**9))
+    assert _keys(fast.candidates) == _keys(exact.candidates) and fast.candidates
+    counts = [{k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} for r in (fast, exact)]
+    assert counts[0] == counts[1] and counts[0]["no_free_opening"] > counts[0]["kept"]
