@@ -225,6 +225,9 @@ def test_micro_benchmarks_run_with_their_options(suite: str, tmp_path: Path) -> 
         assert key in written, f"{suite}: JSON lacks {key!r}"
     assert written["options"]["params"]  # every option recorded, defaults filled in
     assert result["markdown"].startswith(f"## {suite}")
+    if suite == "search":  # the fast path keeps exactly what coal alone keeps
+        exact = result["modes"]["full/exact"]
+        assert exact["disagreements"] == 0 and exact["same_order"] and exact["same_funnel"]
     if suite == "perception-precision":
         sets = result["sets"]
         assert sets["perceive"]["points"] > 0 and 0 <= sets["perceive"]["held"] <= sets["perceive"]["points"]

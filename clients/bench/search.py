@@ -2,9 +2,10 @@
 
 Prints the time per search (median and minimum over repeats: the machine is shared), the funnel, IK solves
 per second (inside search and on random targets, closed-form and damped least squares) and collision checks
-per second (one coal call at a time, and batched with the voxel pre-classification). ``full`` runs twice: with
-the robot's closed-form IK (the default) and with DLS (``closed_form_ik=False``). Numbers only: nothing here
-asserts a time.
+per second (one coal call at a time, and batched with the voxel pre-classification and the distance field).
+``full`` runs twice: with the robot's closed-form IK (the default) and with DLS (``closed_form_ik=False``); and
+once more with every collision check asked of coal (``full/exact``, no grid), whose candidates and funnel the
+fast path must equal (the disagreements are counted). Numbers only: nothing here asserts a time.
 
     stairgrasp bench search [--robot stair2|toy] [--repeats 3] [--seed 0]
 
@@ -116,8 +117,16 @@ def collision_rates(model: RobotModel, obstacle, rng: np.random.Generator, n: in
     grid = VoxelGrid.from_obstacle(obstacle)
     shapes = ShapeTable(model.hand_geometries(), spacing=0.01)
     T = np.array(Ts) @ T_palm_geom[0]
-    shapes.classify(grid, np.zeros(n, dtype=np.int64), T[:, :3, :3], T[:, :3, 3] - 0.015 * np.array(Ts)[:, :3, 2])
+    R_geom, t_geom = T[:, :3, :3], T[:, :3, 3] - 0.015 * np.array(Ts)[:, :3, 2]
+    shapes.classify(grid, np.zeros(n, dtype=np.int64), R_geom, t_geom)
     out["hand_geom_classified_per_s (grid, incl. build)"] = n / (time.perf_counter() - t)
+    t = time.perf_counter()
+    fielded = grid.with_distance()
+    verdict = shapes.classify(fielded, np.zeros(n, dtype=np.int64), R_geom, t_geom)
+    unsure = np.flatnonzero(verdict == 2)
+    verdict[unsure] = shapes.refine(fielded, np.zeros(unsure.size, dtype=np.int64), R_geom[unsure], t_geom[unsure])
+    out["hand_geom_classified_per_s (grid + distance field, incl. build)"] = n / (time.perf_counter() - t)
+    out["hand_geom_left_to_coal (grid + field) [%]"] = 100.0 * float(np.mean(verdict == 2))
     t = time.perf_counter()
     for q in qs:
         model.arm_in_collision(q, obstacle)
@@ -168,6 +177,21 @@ def run(options: BenchOptions) -> dict[str, Any]:
                      f"  ik {f.ms_ik:.0f} ms ({n_ik / max(f.ms_ik, 1e-9) * 1e3:.0f} solves/s)"
                      f"  arm {f.ms_arm_collision:.0f} ms  hand {f.ms_hand_collision:.0f} ms")
         lines.append(f"          funnel {funnel}")
+    # the exact path: every check asked of coal; the fast path's candidates and funnel must be its
+    t = time.perf_counter()
+    exact = expand(scene.grasp_points, obstacle, model, config=SearchConfig(mode="full", grid_min_configs=10**9))
+    exact_ms = (time.perf_counter() - t) * 1e3
+    fast = expand(scene.grasp_points, obstacle, model, config=SearchConfig(mode="full"))
+    keys = [[(c.point_index, c.spread, c.opening, c.standoff, c.q_arm.tobytes(), c.q_hand.tobytes())
+             for c in r.candidates] for r in (fast, exact)]
+    disagreements = len(set(keys[0]) ^ set(keys[1]))
+    exact_funnel = {k: v for k, v in exact.funnel.as_dict().items() if not k.startswith("ms_")}
+    same_funnel = modes["full"]["funnel"] == exact_funnel
+    modes["full/exact"] = {"ms": exact_ms, "candidates": len(exact.candidates), "disagreements": disagreements,
+                           "same_order": keys[0] == keys[1], "same_funnel": same_funnel}
+    lines.append(f"full/exact (coal for every check): {exact_ms:7.1f} ms (once)  candidates {len(exact.candidates)}"
+                 f"  disagreements with full: {disagreements}  same order: {keys[0] == keys[1]}"
+                 f"  same funnel: {same_funnel}")
     ik = ik_rate(model, rng)
     for name, (rate, ok) in ik.items():
         lines.append(f"IK ({name}) on random reachable targets: {rate:.0f} solves/s, {ok:.0%} solved")
