@@ -214,3 +214,13 @@ def test_dataset_file_round_trip_and_validation(tiny: Dataset, tmp_path) -> None
     np.savez(bad.open("wb"), meta=np.array('{"format": "stairgrasp.selection.dataset"}'), y=np.zeros(3))
     with pytest.raises(DatasetError, match="missing arrays"):
         load_dataset(bad)
+
+
+def test_scene_top1_ranks_within_scenes() -> None:
+    from stairgrasp.clients.training.selection import scene_top1
+
+    groups = np.array([0, 0, 0, 1, 1, 1, 2, 2])
+    y = np.array([1, 0, 0, 0, 1, 0, 0, 0])  # scene 2 has no good label: not counted
+    p = np.array([0.9, 0.1, 0.2, 0.8, 0.3, 0.1, 0.9, 0.5])
+    top1, chance, n = scene_top1(p, y, groups)
+    assert (top1, n) == (0.5, 2) and chance == pytest.approx(1 / 3)

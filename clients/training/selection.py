@@ -11,8 +11,9 @@ negatives). ``train_selection``:
 2. for the ``seed`` (19 features) and ``full`` (36) models: calibrated logistic regression
    (``TrainConfig(calibrate=True)``: C chosen by inner-CV log loss, Platt map on out-of-fold values), nested
    10-fold CV with folds grouped by scene (a scene's candidates share its object and cloud; split across folds
-   they would test on near copies of the training samples) (accuracy, balanced accuracy, Brier), the final model on all the data, and its held-out accuracy,
-   balanced accuracy, Brier, AUC and reliability; prints the table;
+   they would test on near copies of the training samples) (accuracy, balanced accuracy, Brier), the final
+   model on all the data, and its held-out accuracy, balanced accuracy, Brier, AUC, reliability and
+   within-scene top-1 (``scene_top1``: what selection does); prints the table;
 3. saves the ``--model`` one (``seed`` by default, docs/training.md says why), with its CV and held-out numbers
    as the file's metadata, to ``services/selection/model/selection.json`` by default;
 4. writes the held-out features (of that model's set) and labels beside it (``selection_holdout.json``, used
@@ -42,6 +43,7 @@ __all__ = [
     "fit_and_save",
     "holdout_metrics",
     "report_table",
+    "scene_top1",
     "SEED_CV",
     "cv_table",
     "dataset_path",
@@ -125,12 +127,29 @@ def _calibrated() -> object:
     return TrainConfig(calibrate=True)
 
 
-def holdout_metrics(p_good: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[str, object]:
+def scene_top1(p_good: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[float, float, int]:
+    """How the model ranks within a scene, which is what selection does: over the scenes with both a good and
+    a bad label, the share whose highest-P(good) labelled candidate held, the share a random pick would hold
+    (the scenes' mean good rate), and the number of such scenes."""
+    hit, chance = [], []
+    for g in np.unique(groups):
+        mine = groups == g
+        if 0 < y[mine].sum() < mine.sum():
+            hit.append(float(y[mine][np.argmax(p_good[mine])]))
+            chance.append(float(y[mine].mean()))
+    return (float(np.mean(hit)) if hit else float("nan"), float(np.mean(chance)) if chance else float("nan"),
+            len(hit))
+
+
+def holdout_metrics(p_good: np.ndarray, y: np.ndarray, bins: int = 10,
+                    groups: np.ndarray | None = None) -> dict[str, object]:
     """Accuracy (threshold 0.5), balanced accuracy, Brier score, ROC AUC and the reliability table of
-    probabilities (n,) on labels (n,)."""
+    probabilities (n,) on labels (n,); with ``groups`` (n,) (the scenes) also ``scene_top1`` as ``top1``,
+    ``top1_chance`` and ``top1_scenes``."""
     from stairgrasp.services.selection import brier_score, reliability
 
     p_good, y = np.asarray(p_good, float), np.asarray(y, int)
+    top1 = scene_top1(p_good, y, np.asarray(groups)) if groups is not None else (float("nan"),) * 2 + (0,)
     pred = p_good >= 0.5
     tpr = float(np.mean(pred[y == 1])) if np.any(y == 1) else float("nan")
     tnr = float(np.mean(~pred[y == 0])) if np.any(y == 0) else float("nan")
@@ -142,6 +161,7 @@ def holdout_metrics(p_good: np.ndarray, y: np.ndarray, bins: int = 10) -> dict[s
             "balanced_accuracy": 0.5 * (tpr + tnr), "majority_rate": float(max(y.mean(), 1 - y.mean())),
             "brier": brier_score(p_good, y), "brier_constant": float(y.mean() * (1 - y.mean())),
             "auc": auc, "mean_p_good": float(p_good.mean()), "good_rate": float(y.mean()),
+            "top1": top1[0], "top1_chance": top1[1], "top1_scenes": int(top1[2]),
             "reliability": {"edges": rel.edges.tolist(), "count": rel.count.tolist(),
                             "mean_predicted": [None if np.isnan(v) else float(v) for v in rel.mean_predicted],
                             "observed": [None if np.isnan(v) else float(v) for v in rel.observed],
@@ -172,13 +192,13 @@ def evaluate_models(data: Dataset, held: Dataset | None, seed: int = 0, folds: i
         if k >= 2:
             cv = cross_validate(X, data.y, folds=k, seed=seed, config=config, groups=groups)  # type: ignore
             entry["cv"] = _cv_dict(cv)
-            entry["cv_oof"] = holdout_metrics(cv.oof_p_good, data.y)
+            entry["cv_oof"] = holdout_metrics(cv.oof_p_good, data.y, groups=groups)
         model = train(X, data.y, seed=seed, feature_names=feature_names_of(name), config=config,  # type: ignore
                       feature_set=name, groups=groups)
         entry["model"] = model
         if held is not None and len(held):
             p = score(model, held.features(name))
-            entry["holdout"] = holdout_metrics(p, held.y)
+            entry["holdout"] = holdout_metrics(p, held.y, groups=held.scene_ids)
             entry["holdout_p_good"] = p
         out[name] = entry
     return out
@@ -187,7 +207,7 @@ def evaluate_models(data: Dataset, held: Dataset | None, seed: int = 0, folds: i
 def report_table(results: dict[str, dict[str, object]]) -> str:
     """The CV / held-out table of ``evaluate_models``'s results."""
     head = (f"{'model':<8}{'CV acc':>8}{'CV bal':>8}{'CV Brier':>9}{'held acc':>9}{'held bal':>9}"
-            f"{'held Brier':>11}{'held AUC':>9}{'held ECE':>9}")
+            f"{'held Brier':>11}{'held AUC':>9}{'held ECE':>9}{'held top-1 (chance)':>21}")
     lines = [head, "-" * len(head)]
     for name, r in results.items():
         cv, h = r.get("cv") or {}, r.get("holdout") or {}
@@ -198,8 +218,14 @@ def report_table(results: dict[str, dict[str, object]]) -> str:
         lines.append(f"{name:<8}{f(cv, 'test_accuracy', '.1%'):>8}{f(cv, 'balanced_accuracy', '.1%'):>8}"
                      f"{f(cv, 'brier', '.3f'):>9}{f(h, 'accuracy', '.1%'):>9}{f(h, 'balanced_accuracy', '.1%'):>9}"
                      f"{f(h, 'brier', '.3f'):>11}{f(h, 'auc', '.3f'):>9}"
-                     f"{f(h.get('reliability', {}), 'ece', '.3f'):>9}")  # type: ignore[arg-type]
+                     f"{f(h.get('reliability', {}), 'ece', '.3f'):>9}"  # type: ignore[arg-type]
+                     f"{f(h, 'top1', '.0%') + ' (' + f(h, 'top1_chance', '.0%') + ')':>21}")
     return "\n".join(lines)
+
+
+def _finite_or_none(v: object) -> object:
+    """A metric as JSON takes it: NaN (e.g. a top-1 with no scene to rank) -> None."""
+    return None if isinstance(v, float) and not np.isfinite(v) else v
 
 
 def fit_and_save(full: Dataset, held_full: Dataset | None, out: Path, seed: int, model: str, report: TextIO,
@@ -218,8 +244,9 @@ def fit_and_save(full: Dataset, held_full: Dataset | None, out: Path, seed: int,
     meta = {"seed": int(seed), "n_scenes": int(full.meta["n_scenes"]), "samples": int(len(full)),
             "good": int(full.y.sum()), "trials": int(sum(s["trials"] for s in full.meta["scenes"])),
             "classes": list(full.meta["config"]["classes"]),
-            "cv": chosen.get("cv"), "holdout": {k: v for k, v in (chosen.get("holdout") or {}).items()
-                                                if k != "reliability"} or None}
+            "cv": chosen.get("cv"),
+            "holdout": {k: _finite_or_none(v) for k, v in (chosen.get("holdout") or {}).items()
+                        if k != "reliability"} or None}
     final = train(full.features(model), full.y, seed=seed, feature_names=chosen["model"].feature_names,  # type: ignore
                   config=_calibrated(), feature_set=model, metadata=meta, groups=full.scene_ids)  # type: ignore
     out.parent.mkdir(parents=True, exist_ok=True)
