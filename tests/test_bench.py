@@ -168,7 +168,11 @@ def test_orthogonal_end_to_end(tmp_path: Path) -> None:
 
 
 def test_selection_cv_end_to_end(tmp_path: Path) -> None:
-    a = _run("selection-cv", tmp_path, trials=4, seed=0)
+    data = tmp_path / "data"
+    a = _run("selection-cv", tmp_path, trials=4, seed=0, params=(("data", str(data)),))
+    assert len(list(data.glob("selection_*.npz"))) == 2  # the training and the held-out set, kept
+    again = _run("selection-cv", tmp_path / "again", trials=4, seed=0, params=(("data", str(data)),))
+    assert again["cv"] == a["cv"] and again["models"] == a["models"]  # the same data, loaded
     assert a["cv"] is not None and 2 <= a["cv"]["folds"] <= 10
     assert 0.0 <= a["cv"]["test_accuracy"] <= 1.0 and not math.isnan(a["cv"]["false_positive_rate"])
     good = sum(c["good"] for c in a["per_class"].values())

@@ -8,9 +8,11 @@ trials) for CI.
 Beside the seed's protocol (balanced data, the legacy ``cv`` / ``cv_contact_normals`` keys and table), the two
 calibrated models of ``train selection`` (``seed``: 19 features, ``full``: 36) on every labelled sample, as
 ``clients/training/selection.evaluate_models`` computes them: nested 10-fold CV (accuracy, balanced accuracy,
-Brier) and, on held-out scenes of another seed stream (``HOLDOUT_STREAM``; 12 scenes, 2 below 8 training
-scenes), accuracy, balanced accuracy, Brier, AUC and the reliability table (``models`` in the JSON), and
-``<out>/selection-cv-reliability.png``: predicted against observed P(good) on the held-out scenes."""
+Brier; folds grouped by scene) and, on held-out scenes of another seed stream (``HOLDOUT_STREAM``; 40 scenes, 2
+below 8 training scenes), accuracy, balanced accuracy, Brier, AUC, within-scene top-1 and the reliability table
+(``models`` in the JSON), and
+``<out>/selection-cv-reliability.png``: predicted against observed P(good) on the held-out scenes. ``--data DIR``
+keeps and reuses the generated datasets (``train selection --data``: the same files)."""
 
 from __future__ import annotations
 
@@ -21,10 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from .common import BenchOptions
+from .common import BenchOptions, SuiteOption
 from .report import pct, write_outputs
 
-__all__ = ["run", "SEED_CV"]
+__all__ = ["OPTIONS", "run", "SEED_CV"]
+
+OPTIONS = (SuiteOption("--data", str, "", "keep the generated datasets in this folder and reuse them (as "
+                                          "`train selection --data`); empty: generate every time"),)
 
 log = logging.getLogger(__name__)
 
@@ -51,16 +56,19 @@ def _cv_dict(r: Any) -> dict[str, Any]:
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
+    import io
+
     from stairgrasp.clients.training.selection import (DEFAULT_N_HOLDOUT, DEFAULT_N_SCENES, HOLDOUT_STREAM,
-                                                       evaluate_models)
-    from stairgrasp.clients.training.selection_data import DatasetConfig, generate_selection_dataset
+                                                       dataset, evaluate_models)
+    from stairgrasp.clients.training.selection_data import DatasetConfig
     from stairgrasp.services.selection.model import SelectionError, cross_validate
 
     n = options.trials or DEFAULT_N_SCENES
     config = DatasetConfig() if n >= 8 else DatasetConfig(max_trials=20, max_attempts=80)
-    full = generate_selection_dataset(seed=options.seed, n_scenes=n, jobs=options.jobs, config=config)
-    held = generate_selection_dataset(seed=options.seed, n_scenes=DEFAULT_N_HOLDOUT if n >= 8 else 2,
-                                      jobs=options.jobs, config=config, stream=HOLDOUT_STREAM)
+    data_dir = Path(options.param("data")) if options.param("data") else None
+    full = dataset(options.seed, n, options.jobs, config, 0, data_dir, io.StringIO())
+    held = dataset(options.seed, DEFAULT_N_HOLDOUT if n >= 8 else 2, options.jobs, config, HOLDOUT_STREAM,
+                   data_dir, io.StringIO())
     models: dict[str, Any] = {}
     if np.bincount(full.y, minlength=2).min() >= 2:
         for name, r in evaluate_models(full, held, seed=options.seed).items():
@@ -117,15 +125,18 @@ def _models_markdown(models: dict[str, Any], n: int, good: int, n_held: int, goo
     rows = [f"\n### calibrated models on every labelled sample ({n} samples, {good} good; held out: {n_held}, "
             f"{good_held} good)\n",
             "| model | CV acc | CV balanced | CV Brier | held-out acc | held-out balanced | held-out Brier | "
-            "held-out AUC | held-out ECE |", "|---|---|---|---|---|---|---|---|---|"]
+            "held-out AUC | held-out ECE | held-out top-1 (chance) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in models.items():
         cv, h = r.get("cv") or {}, r.get("holdout") or {}
         brier = f"{h['brier']:.3f}" if h.get("brier") is not None else "-"
         rows.append(f"| {name} | {pct(cv.get('test_accuracy'))} | {pct(cv.get('balanced_accuracy'))} | "
                     f"{cv.get('brier', float('nan')):.3f} | {pct(h.get('accuracy'))} | "
                     f"{pct(h.get('balanced_accuracy'))} | {brier} | {h.get('auc', float('nan')):.3f} | "
-                    f"{(h.get('reliability') or {}).get('ece', float('nan')):.3f} |")
-    return "\n".join(rows) + "\n"
+                    f"{(h.get('reliability') or {}).get('ece', float('nan')):.3f} | "
+                    f"{pct(h.get('top1'))} ({pct(h.get('top1_chance'))}) |")
+    return ("\n".join(rows) + "\n\nCV folds are grouped by scene (every scene's candidates in one fold). "
+            "Top-1: over the held-out scenes with both labels, the share whose best-scored labelled candidate "
+            "held (chance: a random pick). The balanced table above follows the seed's protocol (folds not grouped).\n")
 
 
 def plot_reliability(models: dict[str, Any], path: Path) -> Path | None:

@@ -46,6 +46,7 @@ __all__ = [
     "scene_top1",
     "SEED_CV",
     "cv_table",
+    "dataset",
     "dataset_path",
     "default_holdout_path",
     "load_holdout",
@@ -272,8 +273,10 @@ def dataset_path(data_dir: Path, seed: int, n_scenes: int, config: DatasetConfig
     return Path(data_dir) / f"selection_s{int(seed)}_t{int(stream)}_n{int(n_scenes)}_{digest}.npz"
 
 
-def _dataset(seed: int, n_scenes: int, jobs: int, config: DatasetConfig, stream: int, data_dir: Path | None,
+def dataset(seed: int, n_scenes: int, jobs: int, config: DatasetConfig, stream: int, data_dir: Path | None,
              report: TextIO) -> Dataset:
+    """The generated dataset of (seed, n_scenes, config, stream): loaded from ``data_dir`` when a run kept it
+    there (``dataset_path``), else simulated (``generate_selection_dataset``) and, with ``data_dir``, kept."""
     from .selection_data import load_dataset, save_dataset
 
     path = None if data_dir is None else dataset_path(data_dir, seed, n_scenes, config, stream)
@@ -300,12 +303,12 @@ def train_selection(out: Path | None = None, seed: int = 0, n_scenes: int | None
     out = Path(out) if out is not None else SHIPPED_MODEL_PATH
     n_scenes = DEFAULT_N_SCENES if n_scenes is None else int(n_scenes)
     t0 = time.perf_counter()
-    full = _dataset(seed, n_scenes, jobs, config, 0, data_dir, report)
+    full = dataset(seed, n_scenes, jobs, config, 0, data_dir, report)
     print(_summary("training data", full), file=report)
     print(f"ready in {time.perf_counter() - t0:.0f} s with {jobs} job(s)", file=report)
     held_full = None
     if n_holdout > 0:
-        held_full = _dataset(seed, n_holdout, jobs, config, HOLDOUT_STREAM, data_dir, report)
+        held_full = dataset(seed, n_holdout, jobs, config, HOLDOUT_STREAM, data_dir, report)
         print("\n" + _summary("held-out data", held_full), file=report)
     fit_and_save(full, held_full, out, seed, model, report, holdout_out)
     log.info("selection model written to %s in %.0f s", out, time.perf_counter() - t0)
