@@ -121,7 +121,10 @@ class DistanceField:
         nx, ny, nz = self.centre.shape
         i, j, k = idx[..., 0], idx[..., 1], idx[..., 2]
         inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny) & (k >= 0) & (k < nz)
-        flat = (np.clip(i, 0, nx - 1) * ny + np.clip(j, 0, ny - 1)) * nz + np.clip(k, 0, nz - 1)
+        def clip(a: np.ndarray, n: int) -> np.ndarray:
+            return np.minimum(np.maximum(a, 0), n - 1)
+
+        flat = (clip(i, nx) * ny + clip(j, ny)) * nz + clip(k, nz)
         return flat, inside
 
     def lower(self, points: np.ndarray) -> np.ndarray:

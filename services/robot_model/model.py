@@ -198,6 +198,8 @@ class RobotModel:
         self._cover_spheres: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._fk_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see hand_self_collisions
         self._chains: dict[tuple[int, ...], list[tuple] | None] = {}  # see _revolute_chain (read-only once built)
+        self._geom_frames = [(o.parentJoint, o.placement.rotation.copy(), o.placement.translation.copy())
+                             for o in self.collision_model.geometryObjects]  # joint, placement in its frame
         hand_set = set(self.hand_geom_ids)
         split = [[], []], [[], []]  # (arm-arm, hand-arm) pairs as (a ids, b ids)
         for a, b in self.self_collision_pairs:
@@ -522,11 +524,19 @@ class RobotModel:
         out = np.zeros(B, dtype=bool)
         if B == 0 or self._hand_pairs[0].size == 0:
             return out
+        n_all = len(self.geom_names)
+        if self._revolute_chain(tuple(range(n_all))) is not None:  # every geom by numpy FK, all rows at once
+            Q = np.tile(self.q_neutral, (B, 1))
+            Q[:, self.arm_idx_q], Q[:, self.hand_idx_q] = q_arms, q_hands
+            R, t = self._placements(Q, list(range(n_all)))
+            near = self._spheres_meet(R, t, list(range(n_all)), self._hand_pairs)
+            for b in np.flatnonzero(near):
+                out[b] = self.hand_self_collision(self.q_full(q_arms[b], q_hands[b]))
+            return out
         # every geom's world placement: arm geoms from one FK per arm configuration (per roll-independent part
         # of it when the roll turns the palm about out: the geoms the roll moves then follow the palm), hand
         # geoms as palm pose x their palm-frame placement
         arm, hand = list(self.arm_geom_ids), list(self.hand_geom_ids)
-        n_all = len(self.geom_names)
         R = np.empty((B, n_all, 3, 3))
         t = np.empty((B, n_all, 3))
         T_palm = (np.array([self.fk_arm(q) for q in q_arms]) if T_world_palm is None
@@ -576,29 +586,30 @@ class RobotModel:
         if chain is None:
             return self._placements_pinocchio(Q, geom_ids)
         B = Q.shape[0]
+
+        def times(A: np.ndarray, M: np.ndarray) -> np.ndarray:  # (B, 3, 3) @ (3, k) as one (3B, 3) product
+            return (A.reshape(-1, 3) @ M).reshape(B, 3, -1)
+
         R_joint: dict[int, np.ndarray] = {0: np.broadcast_to(np.eye(3), (B, 3, 3))}
         t_joint: dict[int, np.ndarray] = {0: np.zeros((B, 3))}
-        for j, parent, R_place, t_place, axis, iq in chain:  # oMi[j] = oMi[parent] * placement * rot(axis, q)
-            Rp, tp = R_joint[parent], t_joint[parent]
-            R0 = Rp @ R_place  # (B, 3, 3)
-            q = Q[:, iq]
-            c, s_ = np.cos(q)[:, None, None], np.sin(q)[:, None, None]
-            K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-            R_joint[j] = R0 @ (np.eye(3) + s_ * K + (1.0 - c) * (K @ K))
-            t_joint[j] = tp + Rp @ t_place
-        objs = self.collision_model.geometryObjects
+        for j, parent, R_place, t_place, K, iq in chain:  # oMi[j] = oMi[parent] * placement * rot(axis, q)
+            Rp = R_joint[parent]
+            R0 = times(Rp, R_place)  # (B, 3, 3); rot = I + sin K + (1 - cos) K^2 (Rodrigues)
+            q = Q[:, iq][:, None, None]
+            R_joint[j] = R0 + np.sin(q) * times(R0, K) + (1.0 - np.cos(q)) * times(R0, K @ K)
+            t_joint[j] = t_joint[parent] + times(Rp, t_place[:, None])[..., 0]
         R = np.empty((B, len(geom_ids), 3, 3))
         t = np.empty((B, len(geom_ids), 3))
         for g, i in enumerate(geom_ids):
-            M = objs[i].placement
-            j = objs[i].parentJoint
-            R[:, g] = R_joint[j] @ M.rotation
-            t[:, g] = R_joint[j] @ M.translation + t_joint[j]
+            j, R_geom, t_geom = self._geom_frames[i]
+            R[:, g] = times(R_joint[j], R_geom)
+            t[:, g] = times(R_joint[j], t_geom[:, None])[..., 0] + t_joint[j]
         return R, t
 
     def _revolute_chain(self, geom_ids: tuple[int, ...]) -> list[tuple] | None:
         """The joints above these geoms, parents first, as (joint id, parent id, placement rotation (3, 3),
-        translation (3,), unit axis (3,), index in q); None when one of them is not a revolute joint."""
+        translation (3,), cross-product matrix (3, 3) of the unit axis, index in q); None when one of them is
+        not a revolute joint."""
         if geom_ids not in self._chains:
             needed: set[int] = set()
             for i in geom_ids:
@@ -613,7 +624,8 @@ class RobotModel:
                     chain = None
                     break
                 M = self.model.jointPlacements[j]
-                chain.append((j, int(self.model.parents[j]), M.rotation.copy(), M.translation.copy(), axis,
+                K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+                chain.append((j, int(self.model.parents[j]), M.rotation.copy(), M.translation.copy(), K,
                               int(self.model.joints[j].idx_q)))
             self._chains[geom_ids] = chain
         return self._chains[geom_ids]

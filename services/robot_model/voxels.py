@@ -136,7 +136,7 @@ class VoxelGrid:
         shape = np.asarray(self.occupied.shape)
         j0 = np.floor(lo / self.resolution).astype(np.int64) - self.index_min
         j1 = np.floor(hi / self.resolution).astype(np.int64) - self.index_min + 1
-        i0, i1 = np.clip(j0, 0, shape), np.clip(j1, 0, shape)
+        i0, i1 = np.minimum(np.maximum(j0, 0), shape), np.minimum(np.maximum(j1, 0), shape)
         P = self.prefix
         x0, y0, z0 = i0.T
         x1, y1, z1 = i1.T
