@@ -55,7 +55,7 @@ class DistanceField:
         index_min: (3,) int world cell index of the field's first cell.
         centre: (nx, ny, nz) float64 [m] ``res * D0``: cell centre to the nearest occupied cell centre (on a
             grid over a region, the padding counts as occupied).
-        nearest: (nx, ny, nz, 3) int64 world cell index of the occupied cell of the grid nearest the centre.
+        nearest: (nx, ny, nz, 3) int32 world cell index of the occupied cell of the grid nearest the centre.
         upper_cell: (nx, ny, nz) float64 [m] cell centre to that cell's centre: no point of the cell is
             farther from that cube (per axis the gap is at most the centres' offset).
         occ_lo, occ_hi: (3,) world corners [m] of the box holding every occupied cube of the grid.
@@ -92,7 +92,7 @@ class DistanceField:
         if not occ.any():
             shape = occ.shape
             centre = np.zeros(shape) if not complete else np.full(shape, np.inf)
-            return cls(res, index_min, centre, np.zeros(shape + (3,), np.int64), np.full(shape, np.inf),
+            return cls(res, index_min, centre, np.zeros(shape + (3,), np.int32), np.full(shape, np.inf),
                        np.zeros(3), np.zeros(3), complete, True)
         centre, idx = ndimage.distance_transform_edt(~occ, return_indices=True)  # real cells: the upper bound
         upper_cell = centre * res
@@ -109,7 +109,7 @@ class DistanceField:
                     index[axis] = slice(pad + n[axis], None)
                     blocked[tuple(index)] = True
             centre = ndimage.distance_transform_edt(~blocked)
-        nearest = np.moveaxis(idx, 0, -1).astype(np.int64) + index_min
+        nearest = (np.moveaxis(idx, 0, -1) + index_min).astype(np.int32)
         cells = np.argwhere(occupied) + first
         occ_lo, occ_hi = cells.min(axis=0) * res, (cells.max(axis=0) + 1) * res
         return cls(res, index_min, centre * res, nearest, upper_cell, occ_lo, occ_hi, complete, False)

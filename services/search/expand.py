@@ -197,10 +197,11 @@ def expand(
     if obstacle is not None and len(rec.config) >= config.grid_min_configs:
         voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table,
                                       standoff + float(standoffs.max()))
-    # one arm check per distinct roll-independent part of q_arm
-    # (at the first roll that has it, as a roll-by-roll search would)
-    _, first, rec_check = np.unique(rec.q_arm[:, :roll_k], axis=0, return_index=True, return_inverse=True)
-    rec_check = rec_check.reshape(-1)
+    # one arm check per run of rows with the same roll-independent part of q_arm (an IK solution's rolls are
+    # consecutive), at the first roll of the run, as a roll-by-roll search would
+    part = rec.q_arm[:, :roll_k]
+    new_run = np.r_[True, np.any(part[1:] != part[:-1], axis=1)] if len(part) else np.zeros(0, dtype=bool)
+    first, rec_check = np.flatnonzero(new_run), np.cumsum(new_run) - 1
     arm_hit = np.zeros(0, dtype=bool)
     if len(first):
         check_q = np.tile(model.q_full(home, q_hand_open), (len(first), 1))
