@@ -8,8 +8,9 @@ point ``p`` to the nearest occupied cube:
 - a lower bound ``lower(p) <= d(p)``: ``res * D0(c) - |p - centre(c)| - res * sqrt(3) / 2`` (D0: the distance
   in cells from the centre of ``p``'s cell ``c`` to the nearest occupied cell centre; no point of a cube is
   farther than half its diagonal from its centre; for a point outside the padded grid, ``centre(c)`` is the
-  nearest cell's centre, and with every occupied cell in the grid also the distance to their bounding box; a
-  grid over a region counts the padding beyond the faces the region cut as occupied);
+  nearest cell's centre, and with every occupied cell in the grid also the distance to their bounding box; on
+  a grid over a region, never more than the distance to the faces the region cut, beyond which any cell may be
+  occupied);
 - an upper bound ``upper(p) >= d(p)``: the exact distance from ``p`` to one occupied cube, the one whose
   centre is nearest ``p``'s cell centre (``return_indices`` of the transform).
 
@@ -53,12 +54,13 @@ class DistanceField:
     Attributes:
         resolution: cell size [m].
         index_min: (3,) int world cell index of the field's first cell.
-        centre: (nx, ny, nz) float64 [m] ``res * D0``: cell centre to the nearest occupied cell centre (on a
-            grid over a region, the padding counts as occupied).
+        centre: (nx, ny, nz) float64 [m] ``res * D0``: cell centre to the nearest occupied cell centre.
         nearest: (nx, ny, nz, 3) int32 world cell index of the occupied cell of the grid nearest the centre.
         upper_cell: (nx, ny, nz) float64 [m] cell centre to that cell's centre: no point of the cell is
             farther from that cube (per axis the gap is at most the centres' offset).
         occ_lo, occ_hi: (3,) world corners [m] of the box holding every occupied cube of the grid.
+        cut_lo, cut_hi: (3,) world coordinates [m] of the faces a region cut (below ``cut_lo``, above ``cut_hi``
+            any cell may be occupied; -inf / +inf where the grid holds everything on that side).
         complete: the grid holds every occupied cell of the scene (else its outside is unknown).
         empty: no occupied cell at all (every point is infinitely far).
     """
@@ -72,14 +74,16 @@ class DistanceField:
     occ_hi: np.ndarray
     complete: bool
     empty: bool
+    cut_lo: np.ndarray
+    cut_hi: np.ndarray
 
     @classmethod
     def from_occupancy(cls, occupied: np.ndarray, index_min: np.ndarray, resolution: float, complete: bool = True,
                        pad: int = _PAD, unknown: np.ndarray | None = None) -> "DistanceField":
         """The field of an occupancy grid (``VoxelGrid.occupied`` (nx, ny, nz) bool, its first cell's world
         index (3,), cell size [m]), padded by ``pad`` cells on every side; a grid that is not ``complete`` (over
-        a region only) has its padding beyond the faces ``unknown`` ((2, 3) bool, lower / upper face per axis;
-        default: every face) counted as occupied for the lower bounds, as the outside is unknown there."""
+        a region only) may have occupied cells beyond the faces ``unknown`` ((2, 3) bool, lower / upper face
+        per axis; default: every face), which bound the lower bounds."""
         if pad < 1:
             raise RobotModelError(f"pad must be >= 1 cell, got {pad}")
         if not resolution > 0:
@@ -89,30 +93,21 @@ class DistanceField:
         occ = np.pad(occupied, pad, constant_values=False)
         first = np.asarray(index_min, dtype=np.int64)
         index_min = first - pad
+        faces = np.zeros((2, 3), dtype=bool)
+        if not complete:
+            faces = np.ones((2, 3), dtype=bool) if unknown is None else np.asarray(unknown, dtype=bool)
+        cut_lo = np.where(faces[0], first * res, -np.inf)
+        cut_hi = np.where(faces[1], (first + np.asarray(occupied.shape)) * res, np.inf)
         if not occ.any():
             shape = occ.shape
-            centre = np.zeros(shape) if not complete else np.full(shape, np.inf)
-            return cls(res, index_min, centre, np.zeros(shape + (3,), np.int32), np.full(shape, np.inf),
-                       np.zeros(3), np.zeros(3), complete, True)
-        centre, idx = ndimage.distance_transform_edt(~occ, return_indices=True)  # real cells: the upper bound
-        upper_cell = centre * res
-        if not complete:  # the lower bound counts the unknown outside (the padding there) as occupied
-            faces = np.ones((2, 3), dtype=bool) if unknown is None else np.asarray(unknown, dtype=bool)
-            blocked = occ.copy()
-            n = occupied.shape
-            for axis in range(3):
-                index = [slice(None)] * 3
-                if faces[0, axis]:
-                    index[axis] = slice(0, pad)
-                    blocked[tuple(index)] = True
-                if faces[1, axis]:
-                    index[axis] = slice(pad + n[axis], None)
-                    blocked[tuple(index)] = True
-            centre = ndimage.distance_transform_edt(~blocked)
+            return cls(res, index_min, np.full(shape, np.inf), np.zeros(shape + (3,), np.int32),
+                       np.full(shape, np.inf), np.zeros(3), np.zeros(3), complete, True, cut_lo, cut_hi)
+        centre, idx = ndimage.distance_transform_edt(~occ, return_indices=True)
         nearest = (np.moveaxis(idx, 0, -1) + index_min).astype(np.int32)
         cells = np.argwhere(occupied) + first
         occ_lo, occ_hi = cells.min(axis=0) * res, (cells.max(axis=0) + 1) * res
-        return cls(res, index_min, centre * res, nearest, upper_cell, occ_lo, occ_hi, complete, False)
+        return cls(res, index_min, centre * res, nearest, centre * res, occ_lo, occ_hi, complete, False,
+                   cut_lo, cut_hi)
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat index (...) into the field's cells (of the nearest cell for a point outside it) and whether the
@@ -130,8 +125,9 @@ class DistanceField:
     def lower(self, points: np.ndarray) -> np.ndarray:
         """Lower bounds (...) [m] on the distance from world points (..., 3) to the nearest occupied cube."""
         points = np.asarray(points, dtype=np.float64)
+        cut = np.min(np.minimum(points - self.cut_lo, self.cut_hi - points), axis=-1)  # to the faces a region cut
         if self.empty:
-            return np.full(points.shape[:-1], np.inf if self.complete else 0.0)
+            return np.maximum(cut, 0.0)
         flat, inside = self._cells(points)
         res = self.resolution
         # the centre of the cell holding each point (inside the field)
@@ -142,7 +138,7 @@ class DistanceField:
         if self.complete:
             outside = _norm(np.maximum(0.0, np.maximum(self.occ_lo - points, points - self.occ_hi)))
             lb = np.where(inside, lb, np.maximum(lb, outside))
-        return np.maximum(lb, 0.0)
+        return np.maximum(np.minimum(lb, cut), 0.0)
 
     def upper(self, points: np.ndarray, exact: bool = True) -> np.ndarray:
         """Upper bounds (...) [m] on the distance from world points (..., 3) to the nearest occupied cube: the
