@@ -16,12 +16,15 @@ together, seeded with the same direction's solution at the previous point, then 
 
 The checks are batched over all points: the arm once per IK solution (the geoms the roll does not move, and
 the arm's self-collision when the roll moves no arm geom; the geoms it moves once per roll), then the hand for
-every (arm configuration, spread) together, opening by opening. Scene checks first go through ``VoxelGrid`` /
-``ShapeTable`` (``robot_model.voxels``): a numpy classification of each placed geom against the octree's
-occupied cells that is exact where it answers (FREE: no occupied cell meets the geom's bounds; HIT: a point
-1 mm inside the geom lies in an occupied cell); coal decides the rest, so the answers are coal's. Hand verdicts
-are cached per geom on the hand joints that move it (the palm side once per roll, a finger the spread does not
-move once per opening); self-collision pairs whose bounding spheres are apart are not asked.
+every (arm configuration, spread) together: the palm side (the geoms no opening moves) for every row first,
+then opening by opening the fingers of the rows it did not block. Scene checks first go through ``VoxelGrid`` /
+``ShapeTable`` (``robot_model.voxels``) and the grid's distance field (``robot_model.distance_field``): numpy
+classifications of each placed geom against the octree's occupied cells that are exact where they answer
+(FREE: no occupied cell meets the geom's bounds, or every sphere of a cover is clear of the occupied cubes;
+HIT: an inner sphere or a point inside the geom reaches into an occupied cell); coal decides the rest, so the
+answers are coal's (docs/architecture.md, "The batched collision checker"). Hand verdicts are cached per geom
+on the hand joints that move it (the palm side once per roll, a finger the spread does not move once per
+opening); self-collision pairs whose bounding spheres or sphere covers are apart are not asked.
 """
 from __future__ import annotations
 
