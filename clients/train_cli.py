@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, default=1, help="worker processes for simulated trials (selection)")
     p.add_argument("--holdout", type=int, default=None,
                    help="selection: held-out scenes of another seed stream (default 12; 0 = none)")
-    p.add_argument("--model", choices=["seed", "full"], default="seed",
+    p.add_argument("--model", choices=["seed", "full"], default="full",
                    help="selection: the feature set of the saved model (seed = seed 001's 19 features, full = "
                         "with the contact normals and the object features; both are evaluated)")
     p.add_argument("--data", metavar="DIR",

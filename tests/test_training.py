@@ -151,6 +151,11 @@ def test_shipped_model_loads_and_beats_chance_on_held_out_scenes() -> None:
     m = holdout_metrics(p_good, y)
     assert m["balanced_accuracy"] > 0.5 and m["auc"] > 0.6  # better than chance, and ranks held above failed
     assert m["brier"] < m["brier_constant"] + 0.02  # not worse than a constant at the held-out base rate
+    if "scenes" in doc:  # within a scene (what selection does), its best-scored candidate beats a random one
+        from stairgrasp.clients.training.selection import scene_top1
+
+        top1, chance, n = scene_top1(p_good, y, np.asarray(doc["scenes"]))
+        assert n >= 5 and top1 > chance
 
 
 def test_evaluate_models_is_reproducible_on_a_tiny_run(tiny: Dataset) -> None:

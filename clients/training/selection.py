@@ -14,7 +14,7 @@ negatives). ``train_selection``:
    they would test on near copies of the training samples) (accuracy, balanced accuracy, Brier), the final
    model on all the data, and its held-out accuracy, balanced accuracy, Brier, AUC, reliability and
    within-scene top-1 (``scene_top1``: what selection does); prints the table;
-3. saves the ``--model`` one (``seed`` by default, docs/training.md says why), with its CV and held-out numbers
+3. saves the ``--model`` one (``full`` by default, docs/training.md says why), with its CV and held-out numbers
    as the file's metadata, to ``services/selection/model/selection.json`` by default;
 4. writes the held-out features (of that model's set) and labels beside it (``selection_holdout.json``, used
    by the tests).
@@ -59,7 +59,7 @@ log = logging.getLogger(__name__)
 DEFAULT_N_SCENES = 200
 """Training scenes by default (docs/training.md: about 4000 labelled trials)."""
 DEFAULT_N_HOLDOUT = 40
-DEFAULT_MODEL = "seed"
+DEFAULT_MODEL = "full"
 """The model ``train selection`` ships by default (docs/training.md: chosen by the held-out results)."""
 HOLDOUT_STREAM = 1
 SEED_CV = {"test_accuracy": 0.85, "train_accuracy": 0.90, "false_positive_rate": 0.14, "false_negative_rate": 0.16}
@@ -73,14 +73,15 @@ def default_holdout_path(model_path: Path) -> Path:
 
 
 def save_holdout(path: Path, data: Dataset, model_sha256: str, feature_set: str = "seed") -> None:
-    """Write held-out features (the model's feature set), labels and classes as JSON (small)."""
+    """Write held-out features (the model's feature set, 6 significant digits), labels, classes and scenes as
+    JSON (small)."""
     from stairgrasp.services.selection import feature_names_of
 
     doc = {"format": HOLDOUT_FORMAT, "version": 2, "model_sha256": model_sha256, "feature_set": feature_set,
            "seed": data.meta["seed"], "stream": data.meta["stream"], "n_scenes": data.meta["n_scenes"],
            "feature_names": list(feature_names_of(feature_set)),
-           "X": np.round(data.features(feature_set), 9).tolist(), "y": data.y.tolist(),
-           "classes": data.object_classes.tolist()}
+           "X": [[float(f"{v:.6g}") for v in row] for row in data.features(feature_set)], "y": data.y.tolist(),
+           "classes": data.object_classes.tolist(), "scenes": data.scene_ids.tolist()}
     Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
 
 
