@@ -238,14 +238,15 @@ class ShapeTable:
         verdict = np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
         if grid.distance is None or not grid.exact:
             return verdict
-        free = self.spheres.frees(grid.distance, shape_ids, R, t)
-        verdict[free] = FREE
-        m = np.flatnonzero(~free)
+        hit = self.spheres.hits(grid.distance, shape_ids, R, t)  # the few inner spheres first
+        verdict[hit] = HIT
+        m = np.flatnonzero(~hit)
         if m.size:
-            hit = self.spheres.hits(grid.distance, shape_ids[m], R[m], t[m])
-            rest = np.flatnonzero(~hit)
-            hit[rest[self._sample_hits(grid, shape_ids[m[rest]], R[m[rest]], t[m[rest]])]] = True
-            verdict[m[hit]] = HIT
+            free = self.spheres.frees(grid.distance, shape_ids[m], R[m], t[m])
+            verdict[m[free]] = FREE
+            m = m[~free]
+        if m.size:
+            verdict[m[self._sample_hits(grid, shape_ids[m], R[m], t[m])]] = HIT
         return verdict
 
     def classify_all(self, grids: Sequence[VoxelGrid], shape_ids: np.ndarray, R: np.ndarray,
