@@ -69,9 +69,13 @@ def _segment_rows(points: np.ndarray, R: np.ndarray, t: np.ndarray, tol: float) 
     out[:, 0] = np.abs(np.einsum("mi,mi->m", d, x))
     out[:, 1] = np.abs(np.einsum("mi,mi->m", d, y))
     out[:, 2] = np.einsum("mi,mi->m", d, z)
-    lo, hi = np.percentile(points @ np.concatenate([x, y]).T, _Q, axis=0)  # (2m,) each
-    out[:, 3] = (hi - lo)[:m]
-    out[:, 6] = (hi - lo)[m:]
+    # the extents depend on the closing and vertical axes only: candidates that differ in standoff or spread
+    # share them, so each distinct axis is projected once
+    axes, inverse = np.unique(np.concatenate([x, y]), axis=0, return_inverse=True)
+    lo, hi = np.percentile(points @ axes.T, _Q, axis=0)  # (distinct,) each
+    extent = (hi - lo)[inverse.reshape(-1)]
+    out[:, 3] = extent[:m]
+    out[:, 6] = extent[m:]
     if n >= 3:
         eigval, eigvec = np.linalg.eigh(np.cov(points.T, bias=True))  # ascending
         if eigval[2] - eigval[0] > tol**2:
