@@ -62,29 +62,53 @@ def finger_bounds(model: RobotModel, spread: str, opening: float) -> np.ndarray:
 def object_extent(points_world: np.ndarray, T_world_palm: np.ndarray, reaches: np.ndarray, half_width: float,
                   bounds: np.ndarray | None = None, clearance: float = 0.0) -> np.ndarray:
     """(R, O, 2) [m]: the object's extent along +x and along -x of each palm pose (R, 4, 4) for each reach (O,)
-    [m] -- the largest palm-frame +x and -x (each >= 0) of the points (N, 3) [m] with ``0 <= z <= reach`` and
-    ``|y| <= half_width``; 0 where no point is in reach. With ``bounds`` (O, 2) (``finger_bounds`` per
-    opening), openings whose fingertips cannot clear even an empty extent by ``clearance`` are skipped (their
-    extent is reported as +inf)."""
+    [m] -- the largest palm-frame +x and -x of the points (N, 3) [m] with ``0 <= z <= reach`` and
+    ``|y| <= half_width``, and at least 0 where some point is not in reach (0 where none is); where every point
+    is in reach, the largest +x and -x of the points themselves (one side's is < 0 when the whole object lies on
+    the other side of the palm axis). With ``bounds`` (O, 2) (``finger_bounds`` per opening), openings whose
+    fingertips cannot clear even an empty extent by ``clearance`` are skipped (their extent is reported as
+    +inf).
+
+    One pass over (points x poses) for all openings: each point in the band goes to the first reach (in
+    increasing order) that holds it, and running maxima and counts over the sorted reaches give every reach its
+    extent. The palm-frame coordinates are computed as the opening-by-opening rule computes them, so the values
+    are the same bits (``tests/test_aperture.py`` keeps that rule as the reference)."""
     P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
     reaches = np.asarray(reaches, dtype=np.float64).reshape(-1)
-    out = np.zeros((T.shape[0], reaches.size, 2))
+    n_rows = T.shape[0]
+    out = np.zeros((n_rows, reaches.size, 2))
     if bounds is not None:
         hopeless = np.any(np.asarray(bounds) < clearance, axis=1)
         out[:, hopeless] = np.inf
     else:
         hopeless = np.zeros(reaches.size, dtype=bool)
-    if P.shape[0] == 0 or T.shape[0] == 0:
+    active = np.flatnonzero(~hopeless)
+    if P.shape[0] == 0 or n_rows == 0 or active.size == 0:
         return out
-    t = T[:, :3, 3]
-    axes = [T[:, :3, k] for k in range(3)]  # (R, 3) each: palm x, y, z in the world
-    x, y, z = (P @ a.T - np.sum(t * a, axis=1)[None, :] for a in axes)  # (N, R) palm-frame coordinates
-    band = (z >= 0.0) & (np.abs(y) <= half_width)
-    for o in np.flatnonzero(~hopeless):
-        inside = band & (z <= reaches[o])
-        out[:, o, 0] = np.max(np.where(inside, x, 0.0), axis=0)
-        out[:, o, 1] = np.max(np.where(inside, -x, 0.0), axis=0)
+    order = active[np.argsort(reaches[active], kind="stable")]  # the openings to report, by increasing reach
+    sorted_reach = reaches[order]
+    n = order.size
+    t, ax, ay, az = T[:, :3, 3], T[:, :3, 0], T[:, :3, 1], T[:, :3, 2]  # (R, 3): palm origin and axes
+    z = P @ az.T  # (N, R) palm-frame z
+    z -= np.sum(t * az, axis=1)[None, :]
+    keep = z >= 0.0
+    keep &= z <= sorted_reach[-1]
+    y = P @ ay.T  # (N, R) palm-frame |y|
+    y -= np.sum(t * ay, axis=1)[None, :]
+    np.abs(y, out=y)
+    keep &= y <= half_width
+    flat = np.flatnonzero(keep)  # (M,) the (point, pose) pairs within some reach
+    row = flat % n_rows
+    x = (P @ ax.T).ravel()[flat] - np.sum(t * ax, axis=1)[row]  # (M,) palm-frame x
+    first = np.searchsorted(sorted_reach, z.ravel()[flat], side="left")  # the first reach >= z
+    key = row * n + first  # (M,) (pose, reach) where the pair is first held
+    acc = np.full(n_rows * n * 2, -np.inf)  # (R, reach, side): the largest x and -x first held there
+    np.maximum.at(acc, np.concatenate((2 * key, 2 * key + 1)), np.concatenate((x, -x)))
+    extent = np.maximum.accumulate(acc.reshape(n_rows, n, 2), axis=1)
+    held = np.cumsum(np.bincount(key, minlength=n_rows * n).reshape(n_rows, n), axis=1)  # (R, reach)
+    some_out = (held < P.shape[0])[:, :, None]  # a point out of reach counts as 0 on both sides
+    out[:, order] = np.where(some_out, np.maximum(extent, 0.0), extent)
     return out
 
 
