@@ -90,7 +90,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
         reason = f"{int(counts[1])} good and {int(counts[0])} bad samples: too few for 2 folds"
     per_class = {c: {"good": g, "bad": b, "success_rate": g / (g + b) if g + b else None}
                  for c, (g, b) in full.class_counts().items()}
-    rows = ["| | 19 features (shipped) | 22 with contact normals | seed 001 section 4 |", "|---|---|---|---|"]
+    rows = ["| | 19 features | 22 with contact normals | seed 001 section 4 |", "|---|---|---|---|"]
     for k, label in (("test_accuracy", "test accuracy"), ("train_accuracy", "train accuracy"),
                      ("false_positive_rate", "false positives (of bad)"),
                      ("false_negative_rate", "false negatives (of good)")):
