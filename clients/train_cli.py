@@ -22,10 +22,12 @@ def cmd_train(args: argparse.Namespace) -> int:
               f"trained on {meta.get('n_scenes')} synthetic scenes (seed {args.seed})")
     else:
         from stairgrasp.clients.training.selection import train_selection
+        from stairgrasp.clients.training.selection_data import DatasetConfig
 
         out = train_selection(out=Path(args.out) if args.out else None, seed=args.seed, n_scenes=args.scenes,
                               jobs=args.jobs, report=sys.stdout, model=args.model,
                               data_dir=Path(args.data) if args.data else None,
+                              config=DatasetConfig(objects_per_scene=args.objects_per_scene),
                               **({} if args.holdout is None else {"n_holdout": args.holdout}))
     print(f"wrote {out} (sha256 {hashlib.sha256(Path(out).read_bytes()).hexdigest()[:16]})")
     return 0
@@ -50,4 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", metavar="DIR",
                    help="selection: keep the generated datasets in DIR and reuse them when the seed, scene "
                         "counts and configuration match (refit without simulating again)")
+    p.add_argument("--objects-per-scene", type=int, default=1, metavar="K",
+                   help="selection: training (and held-out) scenes of K objects placed close together, 1-6 "
+                        "(default 1: one object a scene)")
     p.set_defaults(func=cmd_train)

@@ -229,3 +229,20 @@ def test_scene_top1_ranks_within_scenes() -> None:
     p = np.array([0.9, 0.1, 0.2, 0.8, 0.3, 0.1, 0.9, 0.5])
     top1, chance, n = scene_top1(p, y, groups)
     assert (top1, n) == (0.5, 2) and chance == pytest.approx(1 / 3)
+
+
+def test_cluttered_training_scenes() -> None:
+    """Scenes of several procedural objects placed close together, labelled by "an object was held"."""
+    scene, world_seed = training_scene(SEED, 2, TINY.classes, objects=3)
+    again, _ = training_scene(SEED, 2, TINY.classes, objects=3)
+    assert scene == again and len(scene.objects) == 3
+    assert [o.name for o in scene.objects] == ["box_0", "cylinder_1", "box_2"]  # consecutive classes from index 2
+    assert training_scene(SEED, 2, TINY.classes)[0].objects[0].name == "box"  # one object: as before
+    config = DatasetConfig(good_per_object=2, bad_per_object=2, max_trials=4, give_up_after=4, max_attempts=16,
+                           classes=("box", "cylinder"), objects_per_scene=3)
+    data = generate_selection_dataset(seed=SEED, n_scenes=1, jobs=1, config=config)
+    assert data.meta["scenes"][0]["objects"] == ["box_0", "cylinder_1", "box_2"]
+    assert data.meta["config"]["objects_per_scene"] == 3
+    assert len(data) > 0 and np.all(np.isfinite(data.X_full)) and set(np.unique(data.y)) <= {0, 1}
+    with pytest.raises(DatasetError, match="objects_per_scene"):
+        DatasetConfig(objects_per_scene=7)

@@ -5,7 +5,9 @@ One scene per training object, on the simulated STAIR 2 (``adapters.stair2``):
 1. the object: its class cycles the procedural training shapes of ``clients/training/shapes.py`` (boxes,
    cylinders, spheres, cups, rods, ellipsoids, L and U bars, slabs, bowls, discs; scene index mod 11), its
    size, density and friction drawn from that module's broad ranges (every scene is a new instance; never a
-   benchmark class or range), placed at a random pose in the ``table_box`` scene's region;
+   benchmark class or range), placed at a random pose in the ``table_box`` scene's region; or, with
+   ``DatasetConfig.objects_per_scene`` > 1, that many objects of consecutive classes placed close together
+   (a sample's class is then the scene's first object's; a label is "an object was held");
 2. ``SimWorld`` capture -> ``perceive`` -> occupancy -> ``expand`` (mode ``full``, as the services run them:
    ``clients/simloop.py``) -> candidates;
 3. candidates are tried in a seeded order stratified over the grasp points (a round robin over the points,
@@ -86,6 +88,9 @@ class DatasetConfig:
         search_mode: the search mode (``full``, as the service runs by default).
         classes: the object classes, cycled by scene index.
         fast: fast trials (the arm placed at the pre-grasp) or full ones.
+        objects_per_scene: 1 (one object a scene, the default) or up to 6 objects of consecutive classes
+            placed close together (the clutter suites' placement, 2 cm gaps), so that the features see segments
+            beside other segments; a trial's label is then "an object was held" (the clutter success test).
     """
 
     good_per_object: int = 30
@@ -96,6 +101,7 @@ class DatasetConfig:
     search_mode: str = "full"
     classes: tuple[str, ...] = CLASSES
     fast: bool = True
+    objects_per_scene: int = 1
 
     def __post_init__(self) -> None:
         if self.good_per_object < 0 or self.bad_per_object < 0 or self.good_per_object + self.bad_per_object == 0:
@@ -105,6 +111,8 @@ class DatasetConfig:
                                f"got {self}")
         if not self.classes or any(c not in CLASSES for c in self.classes):
             raise DatasetError(f"classes must be a non-empty subset of {CLASSES}, got {self.classes}")
+        if not 1 <= self.objects_per_scene <= 6:
+            raise DatasetError(f"objects_per_scene must be in [1, 6], got {self.objects_per_scene}")
         if self.search_mode not in ("naive", "roll", "full"):
             raise DatasetError(f"search_mode must be 'naive', 'roll' or 'full', got {self.search_mode!r}")
 
@@ -203,14 +211,27 @@ class Dataset:
 
 
 def training_scene(seed: int, index: int, classes: tuple[str, ...] = CLASSES,
-                   stream: int = _TRAIN_STREAM) -> tuple[Any, int]:
-    """Scene ``index`` of a seed's stream: (``Scene`` with one object of class ``classes[index % len]``, world
-    seed). The table and the placement region are the ``table_box`` scene's (``catalogue.stream_scene``)."""
+                   stream: int = _TRAIN_STREAM, objects: int = 1) -> tuple[Any, int]:
+    """Scene ``index`` of a seed's stream: (``Scene``, world seed). One object (``objects`` 1) of class
+    ``classes[index % len]`` (``catalogue.stream_scene``), or ``objects`` of the classes from there on, each a
+    new instance, placed close together (clutter placement, 2 cm gaps; named ``<class>_<k>``). The table and
+    the placement region are the ``table_box`` scene's."""
     try:
         family = tuple(class_named(TRAINING_SHAPES, c) for c in classes)
     except ValueError as e:
         raise DatasetError(str(e)) from None
-    return stream_scene(seed, stream, index, family, f"train_{seed}_{stream}_{index}")
+    name = f"train_{seed}_{stream}_{index}"
+    if objects == 1:
+        return stream_scene(seed, stream, index, family, name)
+    from stairgrasp.adapters.stair2.scene import scene_from_dict
+    from stairgrasp.clients.catalogue import scene_document
+
+    object_seq, world_seq = np.random.SeedSequence([int(seed), int(stream), int(index), int(objects)]).spawn(2)
+    rng = np.random.default_rng(object_seq)
+    picked = [family[(index + k) % len(family)] for k in range(objects)]
+    objs = [{"name": f"{c.name}_{k}", **c.build(rng)} for k, c in enumerate(picked)]
+    return (scene_from_dict(scene_document(name + f"_x{objects}", objs, mode="clutter", gap=0.02)),
+            int(world_seq.generate_state(1)[0]))
 
 
 def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig(),
@@ -220,12 +241,14 @@ def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig()
     from stairgrasp.clients.simloop import candidates, capture, stair2_robot, try_candidates
     from stairgrasp.services.perception import PerceptionError
 
-    scene, world_seed = training_scene(seed, index, config.classes, stream)
+    scene, world_seed = training_scene(seed, index, config.classes, stream, config.objects_per_scene)
     robot = stair2_robot()
     obj = scene.objects[0]
     summary: dict[str, Any] = {"scene": index, "class": config.classes[index % len(config.classes)],
                                "shape": dict(obj.shape.params), "density": obj.density, "friction": obj.friction,
                                "world_seed": world_seed}
+    if len(scene.objects) > 1:
+        summary["objects"] = [o.name for o in scene.objects]
     with SimWorld(scene, seed=world_seed) as world:
         n_arm = len(world.arm_joints)
         summary["mass"] = round(world.object_mass(obj.name), 4)
@@ -326,7 +349,8 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
         "config": {"good_per_object": config.good_per_object, "bad_per_object": config.bad_per_object,
                    "max_trials": config.max_trials, "max_attempts": config.max_attempts,
                    "give_up_after": config.give_up_after,
-                   "search_mode": config.search_mode, "classes": list(config.classes), "fast": config.fast},
+                   "search_mode": config.search_mode, "classes": list(config.classes), "fast": config.fast,
+                   "objects_per_scene": config.objects_per_scene},
         "feature_names": list(FEATURE_NAMES),
         "feature_names_cn": list(feature_names(FeatureConfig(contact_normals=True))),
         "feature_names_full": list(feature_names(feature_set_config("full"))),
