@@ -18,7 +18,9 @@ all run it, without the services' network round trips but exactly as the service
    first trials over the grasp points. A candidate's trial is given its pre-grasp and approach as planning
    computes them (``services/planning/approach.approach_chain`` from the candidate's close pose), so no trial
    re-solves IK (the grasp contract, docs/architecture.md);
-4. ``wire_features``: the selection features of candidates as the selection service computes them from the wire.
+4. ``wire_features``: the selection features of candidates as the selection service computes them from the wire;
+   ``score_candidates``: P(good) of candidates under a selection model, with the feature set the model names
+   (the segment labels of the frame included), as the selection service scores them.
 
 A trial's outcome depends only on the world's scene, the seed and the grasp, never on what ran before.
 """
@@ -32,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["WorldView", "as_grasp", "candidates", "capture", "stair2_robot", "stratified_order", "try_candidates",
-           "wire_features", "world_candidates"]
+__all__ = ["WorldView", "as_grasp", "candidates", "capture", "score_candidates", "stair2_robot", "stratified_order",
+           "try_candidates", "wire_features", "world_candidates"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -148,3 +150,20 @@ def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: n
     return compute_features(CloudIndex(cloud), np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4),
                             HandGeometry.from_hand(hand), FeatureConfig(contact_normals=contact_normals),
                             openings=np.asarray(openings, np.float32).astype(np.float64))
+
+
+def score_candidates(view: WorldView, cands: Sequence[Any], robot: Any, model: Any) -> np.ndarray:
+    """P(good) (M,) of ``cands`` (search candidates of ``view``'s frame) under the selection ``model``, with the
+    feature set the model names, computed as the selection service computes it from a ``ScoreRequest`` (the
+    cloud and openings through float32, the frame's per-point segment labels)."""
+    from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+    from stairgrasp.services.selection import CloudIndex, compute_features, feature_set_config, score
+
+    if not len(cands):
+        return np.zeros(0)
+    T = np.array([c.T_world_palm for c in cands], dtype=np.float64).reshape(-1, 4, 4)
+    openings = np.array([c.opening for c in cands], dtype=np.float32).astype(np.float64)
+    X = compute_features(CloudIndex(np.asarray(view.cloud, np.float32).astype(np.float64)), T,
+                         HandGeometry.from_hand(robot.hand), feature_set_config(model.feature_set),
+                         openings=openings, labels=np.asarray(view.perception.point_segment, np.int32))
+    return score(model, X)

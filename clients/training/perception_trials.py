@@ -118,8 +118,7 @@ def point_outcomes(world: Any, world_seed: int, view: Any, points: np.ndarray, s
                    tries: int = 3, max_attempts: int = 10, mode: str = "full") -> PointOutcomes:
     """Does each of ``points`` (n, 3) [m] lead to a held grasp in ``world`` (a ``SimWorld`` whose frame
     ``view`` came from ``simloop.capture``)? The module docstring's rule, through ``simloop``'s public functions."""
-    from stairgrasp.clients.simloop import candidates, stair2_robot, try_candidates, wire_features
-    from stairgrasp.services.selection import score
+    from stairgrasp.clients.simloop import candidates, score_candidates, stair2_robot, try_candidates
 
     n = len(points)
     held, searched = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
@@ -129,9 +128,7 @@ def point_outcomes(world: Any, world_seed: int, view: Any, points: np.ndarray, s
     cands = candidates(view, robot, mode, points=np.asarray(points, dtype=np.float64))
     if not cands:
         return PointOutcomes(held, searched, 0, 0)
-    T = np.array([c.T_world_palm for c in cands])
-    p_good = score(selection_model,
-                   wire_features(view.cloud, T, np.array([c.opening for c in cands]), robot.hand, False))
+    p_good = score_candidates(view, cands, robot, selection_model)
     source = np.array([c.point_index for c in cands])
     searched[np.unique(source)] = True
     trials = unreachable = 0
