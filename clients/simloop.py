@@ -140,30 +140,32 @@ def stratified_order(point_index: np.ndarray, rng: np.random.Generator) -> np.nd
 
 
 def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray, hand: Any,
-                  contact_normals: bool) -> np.ndarray:
+                  contact_normals: bool = False, feature_set: str | None = None,
+                  labels: np.ndarray | None = None) -> np.ndarray:
     """Selection features as the selection service computes them from the wire messages: the cloud (N, 3)
-    and the openings (M,) pass through float32, the palm poses (M, 4, 4) through float64. Shape (M, F)."""
+    and the openings (M,) pass through float32, the palm poses (M, 4, 4) through float64, the segment
+    ``labels`` (N,) (used by the ``full`` set's object features) through int32. ``feature_set`` names the set
+    (``seed``, ``seed+cn``, ``full``); None = the 19 with or without the ``contact_normals``. Shape (M, F)."""
     from stairgrasp.services.robot_model.hand_geometry import HandGeometry
-    from stairgrasp.services.selection import CloudIndex, FeatureConfig, compute_features
+    from stairgrasp.services.selection import CloudIndex, FeatureConfig, compute_features, feature_set_config
 
+    config = FeatureConfig(contact_normals=contact_normals) if feature_set is None else feature_set_config(feature_set)
     cloud = np.asarray(cloud_world, np.float32).astype(np.float64)
     return compute_features(CloudIndex(cloud), np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4),
-                            HandGeometry.from_hand(hand), FeatureConfig(contact_normals=contact_normals),
-                            openings=np.asarray(openings, np.float32).astype(np.float64))
+                            HandGeometry.from_hand(hand), config,
+                            openings=np.asarray(openings, np.float32).astype(np.float64),
+                            labels=None if labels is None else np.asarray(labels, np.int32))
 
 
 def score_candidates(view: WorldView, cands: Sequence[Any], robot: Any, model: Any) -> np.ndarray:
     """P(good) (M,) of ``cands`` (search candidates of ``view``'s frame) under the selection ``model``, with the
-    feature set the model names, computed as the selection service computes it from a ``ScoreRequest`` (the
-    cloud and openings through float32, the frame's per-point segment labels)."""
-    from stairgrasp.services.robot_model.hand_geometry import HandGeometry
-    from stairgrasp.services.selection import CloudIndex, compute_features, feature_set_config, score
+    feature set the model names, computed as the selection service computes it from a ``ScoreRequest``
+    (``wire_features`` with the frame's per-point segment labels)."""
+    from stairgrasp.services.selection import score
 
     if not len(cands):
         return np.zeros(0)
     T = np.array([c.T_world_palm for c in cands], dtype=np.float64).reshape(-1, 4, 4)
-    openings = np.array([c.opening for c in cands], dtype=np.float32).astype(np.float64)
-    X = compute_features(CloudIndex(np.asarray(view.cloud, np.float32).astype(np.float64)), T,
-                         HandGeometry.from_hand(robot.hand), feature_set_config(model.feature_set),
-                         openings=openings, labels=np.asarray(view.perception.point_segment, np.int32))
+    X = wire_features(view.cloud, T, np.array([c.opening for c in cands]), robot.hand,
+                      feature_set=model.feature_set, labels=view.perception.point_segment)
     return score(model, X)

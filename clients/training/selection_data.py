@@ -48,6 +48,7 @@ import numpy as np
 from stairgrasp.clients.catalogue import class_named, stream_scene
 from stairgrasp.clients.simloop import stratified_order, wire_features
 from stairgrasp.clients.training.shapes import TRAINING_SHAPES
+from stairgrasp.services.selection.features import FEATURE_NAMES
 
 __all__ = [
     "CLASSES",
@@ -294,28 +295,16 @@ def scene_samples(seed: int, index: int, config: DatasetConfig = DatasetConfig()
     T = np.array([cands[k].T_world_palm for k in chosen], dtype=np.float64).reshape(-1, 4, 4)
     openings = np.array([cands[k].opening for k in chosen], dtype=np.float64)
     q_arm = np.array([cands[k].q_arm for k in chosen], dtype=np.float64).reshape(len(chosen), n_arm)
-    X = wire_features(cloud, T, openings, robot.hand, contact_normals=False)
-    X_cn = wire_features(cloud, T, openings, robot.hand, contact_normals=True)
-    X_full = _full_features(cloud, segment_labels, T, openings, robot.hand)
+    # the full set's first 22 columns are the 19 and the contact normals (one computation gives all three)
+    X_full = wire_features(cloud, T, openings, robot.hand, feature_set="full", labels=segment_labels)
+    n_seed = len(FEATURE_NAMES)
+    X, X_cn = X_full[:, :n_seed].copy(), X_full[:, :n_seed + 3].copy()
     summary.update(grasp_points=n_points, candidates=len(cands), attempts=attempts, unreachable_pregrasp=unreachable,
                    trials=trials, lifted=lifted, good=n_good, bad=n_bad)
     log.info("scene %d (%s): %d candidates, %d trials (%d unreachable pre-grasps skipped), %d good + %d bad",
              index, summary["class"], len(cands), trials, unreachable, n_good, n_bad)
     return SceneSamples(X, X_cn, np.array(labels, dtype=np.int64), T, q_arm,
                         tuple(cands[k].spread for k in chosen), openings, summary, X_full)
-
-
-def _full_features(cloud: np.ndarray, labels: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray,
-                   hand: Any) -> np.ndarray:
-    """The ``full`` feature set as the selection service computes it from a ``ScoreRequest`` (the cloud and the
-    openings through float32, the palm poses float64, the int32 segment labels). Shape (k, 36)."""
-    from stairgrasp.services.robot_model.hand_geometry import HandGeometry
-    from stairgrasp.services.selection import CloudIndex, compute_features, feature_set_config
-
-    return compute_features(CloudIndex(np.asarray(cloud, np.float32).astype(np.float64)),
-                            np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4), HandGeometry.from_hand(hand),
-                            feature_set_config("full"), openings=np.asarray(openings, np.float32).astype(np.float64),
-                            labels=np.asarray(labels, np.int32))
 
 
 def _scene_job(args: tuple[int, int, DatasetConfig, int]) -> SceneSamples:
@@ -328,7 +317,7 @@ def generate_selection_dataset(seed: int = 0, n_scenes: int = 32, jobs: int = 1,
     """The labelled dataset of ``n_scenes`` scenes of a seed (module docstring); ``jobs`` worker processes
     (spawned). The same (seed, n_scenes, config, stream) gives the same dataset for any ``jobs``. ``stream``
     picks an independent family of scenes (0 = training; held-out sets use another)."""
-    from stairgrasp.services.selection import FEATURE_NAMES, FeatureConfig, feature_names, feature_set_config
+    from stairgrasp.services.selection import FeatureConfig, feature_names, feature_set_config
 
     if n_scenes < 1:
         raise DatasetError(f"n_scenes must be >= 1, got {n_scenes}")
