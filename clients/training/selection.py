@@ -183,11 +183,12 @@ def evaluate_models(data: Dataset, held: Dataset | None, seed: int = 0, folds: i
     {"cv", "cv_oof" (out-of-fold metrics incl. reliability), "model" (SelectionModel), "holdout",
     "holdout_p_good"}."""
     from stairgrasp.services.selection import cross_validate, feature_names_of, score, train
+    from stairgrasp.services.selection.model import max_folds
 
     out: dict[str, dict[str, object]] = {}
     config = _calibrated()
     groups = data.scene_ids  # folds by scene: a fold is tested on objects it never saw
-    k = int(min(folds, *(len(np.unique(groups[data.y == label])) for label in (0, 1))))
+    k = max_folds(data.y, groups, folds)
     for name in models:
         X = data.features(name)
         entry: dict[str, object] = {}

@@ -47,6 +47,7 @@ __all__ = [
     "cross_validate",
     "feature_names_of",
     "load_model",
+    "max_folds",
     "save_model",
     "score",
     "train",
@@ -195,7 +196,7 @@ def _splits(X: np.ndarray, y: np.ndarray, folds: int, seed: int, groups: np.ndar
     return StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed).split(X, y, groups)
 
 
-def _n_folds(y: np.ndarray, groups: np.ndarray | None, wanted: int) -> int:
+def max_folds(y: np.ndarray, groups: np.ndarray | None, wanted: int) -> int:
     """At most ``wanted`` folds, no more than the rarer label's samples (or groups holding it)."""
     if groups is None:
         return int(min(wanted, np.bincount(y).min()))
@@ -205,7 +206,7 @@ def _n_folds(y: np.ndarray, groups: np.ndarray | None, wanted: int) -> int:
 def _oof_decision(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, C: float,
                   groups: np.ndarray | None = None) -> np.ndarray:
     """Out-of-fold decision values (n,) of an inner stratified (and grouped, with ``groups``) k-fold."""
-    folds = _n_folds(y, groups, config.inner_folds)
+    folds = max_folds(y, groups, config.inner_folds)
     z = np.zeros(len(y))
     for tr, te in _splits(X, y, folds, seed, groups):
         z[te] = _pipeline(seed, config, C).fit(X[tr], y[tr]).decision_function(X[te])
@@ -215,7 +216,7 @@ def _oof_decision(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, 
 def _fit(X: np.ndarray, y: np.ndarray, seed: int, config: TrainConfig, groups: np.ndarray | None = None
          ) -> tuple[Pipeline, float, float, dict | None]:
     """The fitted pipeline and its Platt map (a, b) (1, 0 without calibration), and the calibration record."""
-    if not config.calibrate or np.bincount(y).min() < 2 or _n_folds(y, groups, config.inner_folds) < 2:
+    if not config.calibrate or np.bincount(y).min() < 2 or max_folds(y, groups, config.inner_folds) < 2:
         return _pipeline(seed, config).fit(X, y), 1.0, 0.0, None
     losses = []
     for C in config.Cs:
@@ -289,7 +290,7 @@ def cross_validate(
     holds every sample's P(good) from the fold that did not train on it."""
     X, y = _check_xy(X, y)
     groups = _check_groups(groups, len(y))
-    if folds < 2 or _n_folds(y, groups, folds) < folds:
+    if folds < 2 or max_folds(y, groups, folds) < folds:
         raise SelectionError(f"{folds}-fold cross-validation needs >= {folds} examples of each label"
                              + (" in distinct groups" if groups is not None else ""))
     test_acc, train_acc, fp, fn, brier = [], [], [], [], []
