@@ -7,11 +7,12 @@ closing direction; the fingertips on each side of the palm (+x: F1/F2 on the Bar
 is the finger's distal link) must lie outside the points on that side by a clearance. The opening is then the most closed (smallest-aperture) one that clears and is free of the scene,
 not the fully open hand whose flat fingers clear everything and grasp nothing.
 
-Pure numpy on the robot model's hand placements.
+Numpy on the robot model's hand placements; the extent's pass over (points x poses) is compiled with numba.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from stairgrasp.services.robot_model.model import RobotModel
@@ -69,10 +70,10 @@ def object_extent(points_world: np.ndarray, T_world_palm: np.ndarray, reaches: n
     fingertips cannot clear even an empty extent by ``clearance`` are skipped (their extent is reported as
     +inf).
 
-    One pass over (points x poses) for all openings: each point in the band goes to the first reach (in
-    increasing order) that holds it, and running maxima and counts over the sorted reaches give every reach its
-    extent. The palm-frame coordinates are computed as the opening-by-opening rule computes them, so the values
-    are the same bits (``tests/test_aperture.py`` keeps that rule as the reference)."""
+    One pass over (points x poses) for all openings (compiled, ``_extent_pass``): each point in the band goes to
+    the first reach (in increasing order) that holds it, and running maxima and counts over the sorted reaches
+    give every reach its extent. The palm-frame coordinates are computed as the opening-by-opening rule computes
+    them (the same products in numpy, the same subtractions in the kernel), so the values are the same bits (``tests/test_aperture.py`` keeps that rule as the reference)."""
     P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
     reaches = np.asarray(reaches, dtype=np.float64).reshape(-1)
@@ -87,29 +88,54 @@ def object_extent(points_world: np.ndarray, T_world_palm: np.ndarray, reaches: n
     if P.shape[0] == 0 or n_rows == 0 or active.size == 0:
         return out
     order = active[np.argsort(reaches[active], kind="stable")]  # the openings to report, by increasing reach
-    sorted_reach = reaches[order]
-    n = order.size
     t, ax, ay, az = T[:, :3, 3], T[:, :3, 0], T[:, :3, 1], T[:, :3, 2]  # (R, 3): palm origin and axes
-    z = P @ az.T  # (N, R) palm-frame z
-    z -= np.sum(t * az, axis=1)[None, :]
-    keep = z >= 0.0
-    keep &= z <= sorted_reach[-1]
-    y = P @ ay.T  # (N, R) palm-frame |y|
-    y -= np.sum(t * ay, axis=1)[None, :]
-    np.abs(y, out=y)
-    keep &= y <= half_width
-    flat = np.flatnonzero(keep)  # (M,) the (point, pose) pairs within some reach
-    row = flat % n_rows
-    x = (P @ ax.T).ravel()[flat] - np.sum(t * ax, axis=1)[row]  # (M,) palm-frame x
-    first = np.searchsorted(sorted_reach, z.ravel()[flat], side="left")  # the first reach >= z
-    key = row * n + first  # (M,) (pose, reach) where the pair is first held
-    acc = np.full(n_rows * n * 2, -np.inf)  # (R, reach, side): the largest x and -x first held there
-    np.maximum.at(acc, np.concatenate((2 * key, 2 * key + 1)), np.concatenate((x, -x)))
-    extent = np.maximum.accumulate(acc.reshape(n_rows, n, 2), axis=1)
-    held = np.cumsum(np.bincount(key, minlength=n_rows * n).reshape(n_rows, n), axis=1)  # (R, reach)
-    some_out = (held < P.shape[0])[:, :, None]  # a point out of reach counts as 0 on both sides
-    out[:, order] = np.where(some_out, np.maximum(extent, 0.0), extent)
+    # palm-frame coordinates (N, R) as the rule computes them (one product per axis, less the origin's)
+    z, y, x = P @ az.T, P @ ay.T, P @ ax.T
+    extent = np.empty((n_rows, order.size, 2))
+    _extent_pass(z, y, x, np.sum(t * az, axis=1), np.sum(t * ay, axis=1), np.sum(t * ax, axis=1),
+                 np.ascontiguousarray(reaches[order]), float(half_width), extent)
+    out[:, order] = extent
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _extent_pass(z: np.ndarray, y: np.ndarray, x: np.ndarray, tz: np.ndarray, ty: np.ndarray, tx: np.ndarray,
+                 sorted_reach: np.ndarray, half_width: float, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``object_extent``'s pass: per pose r (R,), every point i (N,) whose palm-frame z = ``z[i, r] - tz[r]`` is
+    in [0, reach] and |y| <= ``half_width`` goes to the first of the increasing reaches (n,) that holds it; the
+    running maxima of x and -x and the running count over the reaches give ``out`` (R, n, 2) (at least 0 where
+    some point is not yet held)."""
+    n_points, n_rows = z.shape
+    n = sorted_reach.size
+    top = sorted_reach[n - 1]
+    acc = np.full((n_rows, n, 2), -np.inf)
+    held = np.zeros((n_rows, n), dtype=np.int64)
+    for i in range(n_points):  # points outer, poses inner: the (N, R) arrays are read in memory order
+        for r in range(n_rows):
+            zz = z[i, r] - tz[r]
+            if zz < 0.0 or zz > top:
+                continue
+            if abs(y[i, r] - ty[r]) > half_width:
+                continue
+            xx = x[i, r] - tx[r]
+            k = 0
+            while sorted_reach[k] < zz:  # the first reach >= z (searchsorted, side left)
+                k += 1
+            if xx > acc[r, k, 0]:
+                acc[r, k, 0] = xx
+            if -xx > acc[r, k, 1]:
+                acc[r, k, 1] = -xx
+            held[r, k] += 1
+    for r in range(n_rows):
+        e0, e1, count = -np.inf, -np.inf, 0
+        for k in range(n):
+            e0 = max(e0, acc[r, k, 0])
+            e1 = max(e1, acc[r, k, 1])
+            count += held[r, k]
+            if count < n_points:  # a point out of reach counts as 0 on both sides
+                out[r, k, 0], out[r, k, 1] = max(e0, 0.0), max(e1, 0.0)
+            else:
+                out[r, k, 0], out[r, k, 1] = e0, e1
 
 
 def first_clearing(extent: np.ndarray, bounds: np.ndarray, clearance: float) -> np.ndarray:
