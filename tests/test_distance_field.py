@@ -174,3 +174,36 @@ def test_search_with_the_field_keeps_exactly_the_coal_candidates(stair2: RobotMo
     assert _keys(fast.candidates) == _keys(exact.candidates) and fast.candidates
     counts = [{k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} for r in (fast, exact)]
     assert counts[0] == counts[1] and counts[0]["no_free_opening"] > counts[0]["kept"]
+
+
+def test_cube_verdicts_never_contradict_coal_near_contact(scene) -> None:
+    """The exact cube tests (``ShapeTable.cubes``, for what the field leaves to coal): on random poses, half of
+    them moved to touch the scene (a shape centred near an occupied cube), on the whole grid and on a region
+    grid, no FREE that coal finds in contact, no HIT that it finds free; they decide most of what the field
+    could not; cylinders (not handled) and a coarsened grid decide nothing."""
+    obstacle, boxes = scene
+    rng = np.random.default_rng(45)
+    n = 4000
+    ids = rng.integers(0, len(SHAPES), n)
+    R, t = _poses(rng, n, [0.45, -0.15, 0.68], [0.75, 0.15, 1.05])
+    near = rng.random(n) < 0.5
+    t[near] = boxes[rng.choice(len(boxes), int(near.sum())), :3] + rng.normal(0.0, 0.02, (int(near.sum()), 3))
+    truth = _coal_truth(obstacle, ids, R, t)
+    table = ShapeTable(SHAPES, spacing=0.01)
+    grid = VoxelGrid.from_obstacle(obstacle).with_distance()
+    region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    decided = {}
+    for name, g in (("grid", grid), ("region", region)):
+        verdict = table.cubes(g, ids, R, t)
+        assert not np.any(truth[verdict == FREE]), name
+        assert np.all(truth[verdict == HIT]), name
+        assert np.all(verdict[ids == 5] == UNKNOWN), name  # the cylinder
+        decided[name] = (int(np.count_nonzero(verdict == FREE)), int(np.count_nonzero(verdict == HIT)))
+    assert min(decided["grid"]) > 500 and min(decided["region"]) > 50, decided
+    verdict = table.cubes(grid, ids, R, t)
+    field = table.classify(grid, ids, R, t)
+    m = np.flatnonzero(field == UNKNOWN)
+    field[m] = table.refine(grid, ids[m], R[m], t[m])
+    open_ = (field == UNKNOWN) & (ids != 5)
+    assert open_.sum() > 100 and np.mean(verdict[open_] != UNKNOWN) > 0.8  # most of what the field left open
+    assert np.all(table.cubes(VoxelGrid.from_obstacle(obstacle, coarsen=4), ids, R, t) == UNKNOWN)

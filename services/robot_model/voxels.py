@@ -27,7 +27,8 @@ from typing import Sequence
 import coal
 import numpy as np
 
-from stairgrasp.services.robot_model.distance_field import DistanceField, SphereTable
+from stairgrasp.services.robot_model.cube_tests import BOX, CAPSULE, OTHER, cube_verdicts
+from stairgrasp.services.robot_model.distance_field import _FREE_MARGIN, _HIT_DEPTH, DistanceField, SphereTable
 from stairgrasp.services.robot_model.errors import RobotModelError
 
 __all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells"]
@@ -179,15 +180,18 @@ class ShapeTable:
         self.core = np.zeros((n, 3))
         self.round = np.zeros(n)
         self.samples: list[np.ndarray] = []  # per shape (S, 3), local frame
+        self.kind = np.full(n, OTHER, dtype=np.int64)  # for the exact cube tests (``cube_tests``)
         for g, geom in enumerate(geometries):
             samples = np.zeros((0, 3))
             if isinstance(geom, coal.Box):
                 h = np.asarray(geom.halfSide, dtype=np.float64)
                 self.core[g] = h
+                self.kind[g] = BOX
                 samples = _grid_points(h - depth, spacing, max_samples)
             elif isinstance(geom, coal.Capsule):
                 self.core[g] = (0.0, 0.0, geom.halfLength)
                 self.round[g] = geom.radius
+                self.kind[g] = CAPSULE
                 if geom.radius > depth:  # the axis, and four lines around it at 0.6 r (>= depth inside)
                     axis = _grid_points(np.array([0.0, 0.0, geom.halfLength]), spacing, max(1, max_samples // 5))
                     rho = max(0.0, min(0.6 * geom.radius, geom.radius - depth))
@@ -195,6 +199,7 @@ class ShapeTable:
                     samples = (axis[:, None, :] + ring[None]).reshape(-1, 3)
             elif isinstance(geom, coal.Sphere):
                 self.round[g] = geom.radius
+                self.kind[g] = CAPSULE  # of half length 0
                 if geom.radius > depth:
                     samples = np.zeros((1, 3))
             elif isinstance(geom, coal.Cylinder):
@@ -248,6 +253,19 @@ class ShapeTable:
         if m.size:
             verdict[m[self._sample_hits(grid, shape_ids[m], R[m], t[m])]] = HIT
         return verdict
+
+    def cubes(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """FREE / HIT / UNKNOWN (M,) int8 for shapes (M,) at world placements R (M, 3, 3), t (M, 3), decided cube
+        by cube against the grid's occupied cells (``cube_tests``: boxes, capsules and spheres; the rest stay
+        UNKNOWN; a coarsened grid decides nothing). Costlier than ``refine``: for what it leaves to coal."""
+        shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        if not grid.exact or shape_ids.size == 0:
+            return np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
+        return cube_verdicts(self.kind[shape_ids], np.ascontiguousarray(self.core[shape_ids]),
+                             np.ascontiguousarray(self.round[shape_ids]),
+                             np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
+                             grid.occupied, np.asarray(grid.index_min, dtype=np.int64), float(grid.resolution),
+                             grid.unknown_faces(), _FREE_MARGIN, _HIT_DEPTH)
 
     def classify_all(self, grids: Sequence[VoxelGrid], shape_ids: np.ndarray, R: np.ndarray,
                      t: np.ndarray) -> np.ndarray:

@@ -87,6 +87,19 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
                 verdicts[geoms[c][1]][r_u[sel]] = refined[sel]
             blocked[unsure] |= np.any(V[unsure] == HIT, axis=1)
             unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
+            if unsure.size:  # the exact cube tests (``ShapeTable.cubes``) on what the field left open
+                n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
+                r_u = rows[unsure[n_u]]
+                Tg = np.stack([g[2] for g in geoms])[c_u]
+                R = np.einsum("nij,njk->nik", R_palm[r_u], Tg[:, :3, :3])
+                t = np.einsum("nij,nj->ni", R_palm[r_u], Tg[:, :3, 3]) + t_palm[r_u]
+                exact = shapes.cubes(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
+                V[unsure[n_u], c_u] = exact
+                for c in np.unique(c_u).tolist():
+                    sel = c_u == c
+                    verdicts[geoms[c][1]][r_u[sel]] = exact[sel]
+                blocked[unsure] |= np.any(V[unsure] == HIT, axis=1)
+                unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
         for n, row in zip(unsure.tolist(), V[unsure].tolist()):  # coal decides what the grid could not
             r = int(rows[n])
             for (j, key, T_palm_geom), verdict in zip(geoms, row):
