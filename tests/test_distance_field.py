@@ -207,3 +207,30 @@ def test_cube_verdicts_never_contradict_coal_near_contact(scene) -> None:
     open_ = (field == UNKNOWN) & (ids != 5)
     assert open_.sum() > 100 and np.mean(verdict[open_] != UNKNOWN) > 0.8  # most of what the field left open
     assert np.all(table.cubes(VoxelGrid.from_obstacle(obstacle, coarsen=4), ids, R, t) == UNKNOWN)
+
+
+def test_compiled_verdicts_are_the_numpy_tests_and_never_contradict_coal(scene) -> None:
+    """``ShapeTable.verdicts`` (classify then refine in one compiled pass) on random poses, half of them near
+    contact, whole and region grids: the numpy tests' verdicts (but for a placement's rounding at a cell
+    boundary), never a FREE or HIT against coal; a coarsened grid goes the numpy way (FREE only)."""
+    obstacle, boxes = scene
+    rng = np.random.default_rng(46)
+    n = 4000
+    ids = rng.integers(0, len(SHAPES), n)
+    R, t = _poses(rng, n, [0.45, -0.15, 0.68], [0.75, 0.15, 1.05])
+    near = rng.random(n) < 0.5
+    t[near] = boxes[rng.choice(len(boxes), int(near.sum())), :3] + rng.normal(0.0, 0.02, (int(near.sum()), 3))
+    truth = _coal_truth(obstacle, ids, R, t)
+    table = ShapeTable(SHAPES, spacing=0.01)
+    grid = VoxelGrid.from_obstacle(obstacle).with_distance()
+    region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    for name, g in (("grid", grid), ("region", region.with_distance())):
+        got = table.verdicts(g, ids, R, t)
+        want = table.classify(g, ids, R, t)
+        m = np.flatnonzero(want == UNKNOWN)
+        want[m] = table.refine(g, ids[m], R[m], t[m])
+        assert np.mean(got == want) > 0.999, name
+        assert not np.any(truth[got == FREE]) and np.all(truth[got == HIT]), name
+        assert np.count_nonzero(got == FREE) > 100 and np.count_nonzero(got == HIT) > 300, name
+    coarse = VoxelGrid.from_obstacle(obstacle, coarsen=4)
+    np.testing.assert_array_equal(table.verdicts(coarse, ids, R, t), table.classify(coarse, ids, R, t))

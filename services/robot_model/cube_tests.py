@@ -61,8 +61,9 @@ def _segment_cube(t: np.ndarray, a: np.ndarray, length: float, cx: float, cy: fl
 
 @numba.njit(cache=True, nogil=True)
 def _box_cube_separation(R: np.ndarray, t: np.ndarray, h: np.ndarray, cx: float, cy: float, cz: float,
-                         half: float) -> float:
-    """The largest separation [m] over the 15 separating axes of the box (R, t, half sides h) and the cube."""
+                         half: float, enough: float) -> float:
+    """The largest separation [m] over the 15 separating axes of the box (R, t, half sides h) and the cube, or
+    the first separation found above ``enough`` (the pair is then apart)."""
     d = np.empty(3)
     d[0], d[1], d[2] = cx - t[0], cy - t[1], cz - t[2]
     n = np.empty(3)
@@ -91,6 +92,8 @@ def _box_cube_separation(R: np.ndarray, t: np.ndarray, h: np.ndarray, cx: float,
             box += h[i] * abs(R[0, i] * n0 + R[1, i] * n1 + R[2, i] * n2)
         cube = half * (abs(n0) + abs(n1) + abs(n2))
         sep = abs(d[0] * n0 + d[1] * n1 + d[2] * n2) - box - cube
+        if sep > enough:
+            return sep
         if sep > best:
             best = sep
     return best
@@ -111,6 +114,7 @@ def cube_verdicts(kind: np.ndarray, half: np.ndarray, radius: np.ndarray, R: np.
     size = np.array([nx, ny, nz])
     res = resolution
     cube_half = 0.5 * res
+    cube_diag = np.sqrt(3.0) * cube_half
     lo = np.empty(3, dtype=np.int64)
     hi = np.empty(3, dtype=np.int64)
     for m in range(n_shapes):
@@ -142,7 +146,7 @@ def cube_verdicts(kind: np.ndarray, half: np.ndarray, radius: np.ndarray, R: np.
                         continue
                     cz = (index_min[2] + k + 0.5) * res
                     if kind[m] == BOX:
-                        sep = _box_cube_separation(Rm, tm, half[m], cx, cy, cz, cube_half)
+                        sep = _box_cube_separation(Rm, tm, half[m], cx, cy, cz, cube_half, margin)
                         if sep > margin:
                             continue
                         if sep < -depth:
@@ -150,6 +154,17 @@ def cube_verdicts(kind: np.ndarray, half: np.ndarray, radius: np.ndarray, R: np.
                         else:
                             verdict = _UNKNOWN
                     else:
+                        # the cube's centre against the segment first: farther than the radius and the cube's
+                        # half diagonal, apart; nearer than the radius less the depth, a hit
+                        s = (cx - tm[0]) * a[0] + (cy - tm[1]) * a[1] + (cz - tm[2]) * a[2]
+                        s = min(max(s, -half[m, 2]), half[m, 2])
+                        ex, ey, ez = cx - tm[0] - s * a[0], cy - tm[1] - s * a[1], cz - tm[2] - s * a[2]
+                        e = np.sqrt(ex * ex + ey * ey + ez * ez)
+                        if e > radius[m] + cube_diag + margin:
+                            continue
+                        if e < radius[m] - depth:
+                            verdict = _HIT
+                            break
                         d = _segment_cube(tm, a, half[m, 2], cx, cy, cz, cube_half)
                         if d > radius[m] + margin:
                             continue

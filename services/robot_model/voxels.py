@@ -30,6 +30,7 @@ import numpy as np
 from stairgrasp.services.robot_model.cube_tests import BOX, CAPSULE, OTHER, cube_verdicts
 from stairgrasp.services.robot_model.distance_field import _FREE_MARGIN, _HIT_DEPTH, DistanceField, SphereTable
 from stairgrasp.services.robot_model.errors import RobotModelError
+from stairgrasp.services.robot_model.grid_verdicts import shape_verdicts
 
 __all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells"]
 
@@ -181,6 +182,7 @@ class ShapeTable:
         self.round = np.zeros(n)
         self.samples: list[np.ndarray] = []  # per shape (S, 3), local frame
         self.kind = np.full(n, OTHER, dtype=np.int64)  # for the exact cube tests (``cube_tests``)
+        self._packed: tuple | None = None  # the sphere sets and samples as flat arrays (``verdicts``)
         for g, geom in enumerate(geometries):
             samples = np.zeros((0, 3))
             if isinstance(geom, coal.Box):
@@ -253,6 +255,34 @@ class ShapeTable:
         if m.size:
             verdict[m[self._sample_hits(grid, shape_ids[m], R[m], t[m])]] = HIT
         return verdict
+
+    def verdicts(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """``classify`` then ``refine`` on what it left UNKNOWN, in one compiled pass per shape
+        (``grid_verdicts``) on an exact grid with a (non-empty) distance field; numpy otherwise."""
+        shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        field = grid.distance
+        if field is None or field.empty or not grid.exact:
+            verdict = self.classify(grid, shape_ids, R, t)
+            m = np.flatnonzero(verdict == UNKNOWN)
+            if m.size:
+                verdict[m] = self.refine(grid, shape_ids[m], R[m], t[m])
+            return verdict
+        if self._packed is None:
+            def pack(sets: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                at = np.cumsum([0] + [len(c) for c, _ in sets]).astype(np.int64)
+                return (np.ascontiguousarray(np.vstack([c.reshape(-1, 3) for c, _ in sets]), dtype=np.float64),
+                        np.ascontiguousarray(np.concatenate([r for _, r in sets]), dtype=np.float64), at)
+            samples_at = np.cumsum([0] + [len(S) for S in self.samples]).astype(np.int64)
+            self._packed = (*pack(self.spheres.outer), *pack(self.spheres.inner),
+                            np.ascontiguousarray(np.vstack([S.reshape(-1, 3) for S in self.samples])), samples_at)
+        return shape_verdicts(shape_ids, np.ascontiguousarray(R, dtype=np.float64),
+                              np.ascontiguousarray(t, dtype=np.float64), self.centre, self.core, self.round,
+                              *self._packed, grid.occupied, grid.prefix, np.asarray(grid.index_min, np.int64),
+                              float(grid.resolution), grid.unknown_faces(), bool(grid.complete),
+                              field.centre, field.nearest, np.asarray(field.index_min, np.int64),
+                              np.asarray(field.occ_lo, np.float64), np.asarray(field.occ_hi, np.float64),
+                              np.asarray(field.cut_lo, np.float64), np.asarray(field.cut_hi, np.float64),
+                              bool(field.complete), _FREE_MARGIN, _HIT_DEPTH)
 
     def cubes(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """FREE / HIT / UNKNOWN (M,) int8 for shapes (M,) at world placements R (M, 3, 3), t (M, 3), decided cube

@@ -6,8 +6,8 @@ object, ``robot_model.aperture``), one configuration at a time (``smallest_openi
 
 Scene checks are made at the close pose, the hand backed off along -out by the contact margin
 (``SearchConfig.contact_margin``).
-Batched checks first go through ``VoxelGrid`` / ``ShapeTable`` (``robot_model.voxels``), exact where they
-answer; coal decides the rest. Verdicts are cached per geom on the hand joint values that move it.
+Batched checks first go through ``VoxelGrid`` / ``ShapeTable`` (``robot_model.voxels``: the grid, its distance
+field, then cube by cube, compiled), exact where they answer; coal decides the rest. Verdicts are cached per geom on the hand joint values that move it.
 """
 
 from __future__ import annotations
@@ -60,12 +60,13 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
                 Rp = R_palm[todo]
                 R = (Rp.reshape(-1, 3) @ T_palm_geom[:3, :3]).reshape(-1, 3, 3)  # one (3n, 3) product
                 t = np.einsum("nij,j->ni", Rp, T_palm_geom[:3, 3]) + t_palm[todo]
-                v[todo] = shapes.classify(voxels, np.full(todo.size, j), R, t)
+                v[todo] = shapes.verdicts(voxels, np.full(todo.size, j), R, t)
         return v
 
     def decide(rows: np.ndarray, geoms: list[tuple[int, tuple, np.ndarray]]) -> np.ndarray:
-        """(n,) True where one of the geoms (j, key, T_palm_geom) hits the scene at the row: the grid first for
-        all, then coal for the rows no grid verdict blocks, geom by geom until one hits."""
+        """(n,) True where one of the geoms (j, key, T_palm_geom) hits the scene at the row: the grid and its
+        distance field first for all (``ShapeTable.verdicts``), then the exact cube tests (``ShapeTable.cubes``)
+        and coal for the rows no verdict blocks, coal geom by geom until one hits."""
         blocked = np.zeros(rows.size, dtype=bool)
         columns = []
         for j, key, T_palm_geom in geoms:  # classify each geom where no geom before it hit
@@ -73,33 +74,20 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             blocked |= columns[-1][rows] == HIT
         V = np.stack([v[rows] for v in columns], axis=1)  # (n, J)
         unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
-        if unsure.size and voxels is not None and voxels.distance is not None:
-            # the costlier grid tests (``ShapeTable.refine``) on what is left, before coal
+        if unsure.size and voxels is not None:
+            # the exact cube tests (``ShapeTable.cubes``) on what the grid and its field left open, before coal
             n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
             r_u = rows[unsure[n_u]]
             Tg = np.stack([g[2] for g in geoms])[c_u]  # (u, 4, 4)
             R = np.einsum("nij,njk->nik", R_palm[r_u], Tg[:, :3, :3])
             t = np.einsum("nij,nj->ni", R_palm[r_u], Tg[:, :3, 3]) + t_palm[r_u]
-            refined = shapes.refine(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
-            V[unsure[n_u], c_u] = refined
+            exact = shapes.cubes(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
+            V[unsure[n_u], c_u] = exact
             for c in np.unique(c_u).tolist():
                 sel = c_u == c
-                verdicts[geoms[c][1]][r_u[sel]] = refined[sel]
+                verdicts[geoms[c][1]][r_u[sel]] = exact[sel]
             blocked[unsure] |= np.any(V[unsure] == HIT, axis=1)
             unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
-            if unsure.size:  # the exact cube tests (``ShapeTable.cubes``) on what the field left open
-                n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
-                r_u = rows[unsure[n_u]]
-                Tg = np.stack([g[2] for g in geoms])[c_u]
-                R = np.einsum("nij,njk->nik", R_palm[r_u], Tg[:, :3, :3])
-                t = np.einsum("nij,nj->ni", R_palm[r_u], Tg[:, :3, 3]) + t_palm[r_u]
-                exact = shapes.cubes(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
-                V[unsure[n_u], c_u] = exact
-                for c in np.unique(c_u).tolist():
-                    sel = c_u == c
-                    verdicts[geoms[c][1]][r_u[sel]] = exact[sel]
-                blocked[unsure] |= np.any(V[unsure] == HIT, axis=1)
-                unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
         for n, row in zip(unsure.tolist(), V[unsure].tolist()):  # coal decides what the grid could not
             r = int(rows[n])
             for (j, key, T_palm_geom), verdict in zip(geoms, row):
