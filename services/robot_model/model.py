@@ -40,6 +40,7 @@ from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
 from stairgrasp.services.robot_model.distance_field import SphereTable
+from stairgrasp.services.robot_model.self_pairs import pairs_meet
 from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid
 
 __all__ = ["CollisionReport", "Obstacle", "RobotModel", "obstacle_from_points"]
@@ -196,6 +197,7 @@ class RobotModel:
         self._hand_shape_table: ShapeTable | None = None
         self._spheres: tuple[np.ndarray, np.ndarray] | None = None
         self._cover_spheres: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._cover_flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the covers as flat arrays
         self._fk_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see hand_self_collisions
         self._chains: dict[tuple[int, ...], list[tuple] | None] = {}  # see _revolute_chain (read-only once built)
         self._geom_frames = [(o.parentJoint, o.placement.rotation.copy(), o.placement.translation.copy())
@@ -646,30 +648,20 @@ class RobotModel:
                       pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """(B,) True where any pair (geom ids a (P,), b (P,)) may touch, with geoms placed at R (B, G, 3, 3),
         t (B, G, 3) in ``geom_ids`` order: their bounding spheres meet, and so do two of their covering sphere
-        sets (``distance_field.sphere_cover``, 2 cm apart); False means the pair is certainly apart."""
+        sets (``distance_field.sphere_cover``, 2 cm apart; compiled, ``self_pairs``); False means the pair is
+        certainly apart."""
         centre, radius = self._bounding_spheres()
         index = {g: n for n, g in enumerate(geom_ids)}
         a = np.array([index[i] for i in pairs[0]], dtype=np.int64)
         b = np.array([index[i] for i in pairs[1]], dtype=np.int64)
-        c = (R @ centre[list(geom_ids)][None, :, :, None])[..., 0] + t  # (B, G, 3)
-        d = np.linalg.norm(c[:, a] - c[:, b], axis=-1)
-        meet = d <= radius[pairs[0]] + radius[pairs[1]] + 1e-6  # (B, P)
-        rows, which = np.nonzero(meet)
-        out = np.zeros(R.shape[0], dtype=bool)
-        covers = self._covers()
-        for p in np.unique(which).tolist():
-            at = rows[which == p]
-            at = at[~out[at]]
-            if at.size == 0:
-                continue
-            (ca, ra), (cb, rb) = covers[int(pairs[0][p])], covers[int(pairs[1][p])]
-            Pa = ca @ np.swapaxes(R[at, a[p]], 1, 2)  # (n, Sa, 3), relative to geom a's origin
-            Pb = cb @ np.swapaxes(R[at, b[p]], 1, 2) + (t[at, b[p]] - t[at, a[p]])[:, None, :]  # (n, Sb, 3)
-            d2 = (np.sum(Pa * Pa, axis=-1)[:, :, None] + np.sum(Pb * Pb, axis=-1)[:, None, :]
-                  - 2.0 * (Pa @ np.swapaxes(Pb, 1, 2)))  # (n, Sa, Sb) squared centre distances
-            reach = ra[:, None] + rb[None, :] + 1e-6
-            out[at[np.any(d2 <= reach * reach, axis=(1, 2))]] = True
-        return out
+        if self._cover_flat is None:
+            covers = self._covers()
+            self._cover_flat = (np.ascontiguousarray(np.vstack([c for c, _ in covers]), dtype=np.float64),
+                                np.ascontiguousarray(np.concatenate([r for _, r in covers]), dtype=np.float64),
+                                np.cumsum([0] + [len(c) for c, _ in covers]).astype(np.int64))
+        return pairs_meet(np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
+                          a, b, np.asarray(pairs[0], np.int64), np.asarray(pairs[1], np.int64), centre, radius,
+                          *self._cover_flat)
 
     def _covers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per geom: outer spheres (centres (S, 3) in the geom frame, radii (S,) [m]) whose union contains it."""

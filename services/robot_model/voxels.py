@@ -299,14 +299,15 @@ class ShapeTable:
 
     def classify_all(self, grids: Sequence[VoxelGrid], shape_ids: np.ndarray, R: np.ndarray,
                      t: np.ndarray) -> np.ndarray:
-        """``classify`` against each grid in turn, each on what the ones before it left UNKNOWN."""
+        """``verdicts`` (``classify`` then, with a distance field, ``refine``) against each grid in turn, each on
+        what the ones before it left UNKNOWN."""
         shape_ids = np.asarray(shape_ids, dtype=np.int64)
         verdict = np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
         for grid in grids:
             m = np.flatnonzero(verdict == UNKNOWN)
             if m.size == 0:
                 break
-            verdict[m] = self.classify(grid, shape_ids[m], R[m], t[m])
+            verdict[m] = self.verdicts(grid, shape_ids[m], R[m], t[m])
         return verdict
 
     def _sample_hits(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
