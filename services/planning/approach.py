@@ -12,6 +12,7 @@ chain from the grasp up.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,9 @@ import pinocchio as pin
 from stairgrasp.services.robot_model import RobotModel
 
 __all__ = ["PoseIKConfig", "approach_chain", "cartesian_chain", "solve_pose_ik"]
+
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -39,19 +43,22 @@ def solve_pose_ik(model: RobotModel, T_world_palm: np.ndarray, q_seed: np.ndarra
     converge inside the joint limits (this is a search step: the caller records the failure)."""
     m, d, fid = model.ik_model, model.ik_data, model.ik_palm_frame_id
     target = pin.SE3(np.asarray(T_world_palm, dtype=np.float64))
-    q = np.clip(np.asarray(q_seed, dtype=np.float64), model.arm_lower, model.arm_upper)
+    lo, hi = model.arm_lower, model.arm_upper
+    q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64), lo), hi)
+    tol_p, tol_w, max_step = config.position_tolerance, config.angle_tolerance, config.max_step
     for _ in range(config.max_iterations):
         pin.framesForwardKinematics(m, d, q)
-        err = pin.log6(d.oMf[fid].actInv(target)).vector  # (6,) in the palm frame: [v, w]
-        if np.linalg.norm(err[:3]) < config.position_tolerance and np.linalg.norm(err[3:]) < config.angle_tolerance:
+        M = d.oMf[fid].actInv(target)
+        err = pin.log6(M).vector  # (6,) in the palm frame: [v, w]
+        v, w = err[:3], err[3:]
+        if math.sqrt(v.dot(v)) < tol_p and math.sqrt(w.dot(w)) < tol_w:  # = np.linalg.norm, cheaper
             return q
-        J = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
-        J = pin.Jlog6(d.oMf[fid].actInv(target)) @ J
-        dq = J.T @ np.linalg.solve(J @ J.T + (config.damping + 0.5 * float(err @ err) * 1e-2) * np.eye(6), err)
-        n = float(np.linalg.norm(dq))
-        if n > config.max_step:
-            dq *= config.max_step / n
-        q = np.clip(q + dq, model.arm_lower, model.arm_upper)
+        J = pin.Jlog6(M) @ pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
+        dq = J.T @ np.linalg.solve(J @ J.T + (config.damping + 0.5 * float(err @ err) * 1e-2) * _EYE6, err)
+        n = math.sqrt(dq.dot(dq))
+        if n > max_step:
+            dq *= max_step / n
+        q = np.minimum(np.maximum(q + dq, lo), hi)
     return None
 
 

@@ -1,16 +1,23 @@
-"""Vectorised collision checking of many arm + hand states, with a broad phase in front of coal.
+"""Vectorised collision checking of many arm + hand states: exact clear-space tests in front of coal.
 
-Semantics are the ``RobotModel``'s (its geom groups and its self-collision pairs; coal does every narrow-phase
-test), the speed is not: checking a state with ``RobotModel.in_collision`` costs about 0.6 ms on the WAM (126
-self pairs, 20 geoms against a 1 cm octree), and a roadmap query checks hundreds of states. Here, per batch of
-states:
+Semantics are the ``RobotModel``'s (its geom groups and its self-collision pairs), and so are the verdicts:
+coal decides every contact, the tests in front of it only set aside what certainly touches nothing. Checking a
+state with ``RobotModel.in_collision`` costs about 0.6 ms on the WAM (126 self pairs, 20 geoms against a 1 cm
+octree), and a roadmap edge has hundreds of states. Here, per batch of states (all the interpolated states of
+one or many motions at once):
 
-1. pinocchio places every geom (one ``forwardKinematics`` + ``updateGeometryPlacements`` per state);
-2. broad phase, vectorised over states and geoms: a geom's bounding sphere (coal's local AABB centre and
-   radius) is tested against the nearest cloud point (a kd-tree query); a geom farther than its radius plus an
-   octree cell's diagonal from every point cannot touch the octree. Self pairs whose bounding spheres are apart
-   cannot collide;
-3. narrow phase: ``coal.collide`` on what is left, states in the caller's order, stopping at the first hit.
+1. every geom is placed by numpy forward kinematics over all states (``kinematics.GeomPlacer``);
+2. against the scene: the scene's octree cells as a prefix-sum grid (``occupancy.Occupancy``: a superset of
+   the octree's cells over the robot's reach, coarsened to fit a cell budget). A geom is clear when the box
+   around its bounding sphere (the local AABB's centre and radius) meets no occupied cell, else when the box of
+   every sphere of its outer sphere cover (``robot_model.distance_field.sphere_cover``: the union contains the
+   geom; 1 cm apart on the hand, 2 cm on the arm) does: then it meets no octree cell and coal could find no
+   contact. Scenes without points (a ready coal obstacle) use the obstacle's own cells; a non-octree obstacle
+   gets the kd-tree test (a geom farther than its radius plus an octree cell's diagonal from every point);
+3. self pairs: apart when their bounding spheres are, else when every sphere of the smaller one's cover is
+   farther than its radius from the other primitive (box, sphere, capsule, cylinder: exact point distances);
+4. coal: ``coal.collide`` on what is left, states in the caller's order (coarse-to-fine for a motion), stopping
+   at a motion's first hit.
 
 Arm geoms that no arm joint moves (pedestal, base) are checked once per obstacle. Self pairs between two such
 geoms are constant and skipped (the model already dropped those colliding at home).
@@ -26,18 +33,27 @@ the arm and hand, fingertips included; on the WAM the palm then moves at most 1 
 from __future__ import annotations
 
 import logging
+from typing import Sequence
 
 import coal
 import numpy as np
-import pinocchio as pin
 
 from stairgrasp.services.planning.errors import PlanningError
+from stairgrasp.services.planning.kinematics import GeomPlacer
+from stairgrasp.services.planning.occupancy import Occupancy
 from stairgrasp.services.planning.scene import SceneObstacle
 from stairgrasp.services.robot_model import RobotModel
+from stairgrasp.services.robot_model.distance_field import SphereTable
 
 __all__ = ["CollisionChecker", "bisection_order"]
 
 log = logging.getLogger(__name__)
+
+_APART = 1e-4  # [m] sphere-vs-shape clearance below which a self pair goes to coal
+_COVER_SPACING_HAND, _COVER_SPACING_ARM = 0.01, 0.02  # [m] outer sphere covers (the search's own spacings)
+_FIRST_CHUNK = 16  # states of a motion checked before the rest (coarse-to-fine: a colliding motion stops early)
+_CACHE = 8  # scenes whose occupancy grid a checker keeps
+_REGION_MARGIN = 0.1  # [m] the occupancy region beyond the robot's reach (hand standoffs; beyond it coal decides)
 
 
 def bisection_order(n: int) -> np.ndarray:
@@ -58,18 +74,70 @@ def bisection_order(n: int) -> np.ndarray:
     return np.asarray(order, dtype=np.int64)
 
 
+_BOX, _SPHERE, _CAPSULE, _CYLINDER = 0, 1, 2, 3
+
+
+def _rotate(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """R p for rotations R (..., 3, 3) and points p (..., 3) (element-wise products: for many small matrices
+    they beat einsum and matmul)."""
+    return p[..., 0:1] * R[..., :, 0] + p[..., 1:2] * R[..., :, 1] + p[..., 2:3] * R[..., :, 2]
+
+
+def _rotate_back(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """R^T p for rotations R (..., 3, 3) and points p (..., 3)."""
+    return p[..., 0:1] * R[..., 0, :] + p[..., 1:2] * R[..., 1, :] + p[..., 2:3] * R[..., 2, :]
+
+
+def _ragged(starts: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For runs (starts (m,), counts (m,) >= 1) of a flat array: the flat indices of all runs' items (T,), the
+    run of each item (T,) and each run's first position among the items (m,)."""
+    first = np.cumsum(counts) - counts
+    run = np.repeat(np.arange(len(counts)), counts)
+    return np.arange(int(counts.sum())) - first[run] + starts[run], run, first
+
+
+def _primitive(geometry: coal.CollisionGeometry) -> tuple[int, np.ndarray] | None:
+    """(kind, parameters (4,)): box (half sides, -), sphere (radius, -, -, -), capsule and cylinder (radius,
+    half length, -, -) [m]; None for other shapes."""
+    if isinstance(geometry, coal.Box):
+        return _BOX, np.r_[np.asarray(geometry.halfSide, dtype=np.float64), 0.0]
+    if isinstance(geometry, coal.Sphere):
+        return _SPHERE, np.array([float(geometry.radius), 0.0, 0.0, 0.0])
+    if isinstance(geometry, coal.Capsule):
+        return _CAPSULE, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
+    if isinstance(geometry, coal.Cylinder):
+        return _CYLINDER, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
+    return None
+
+
+def _shape_distance(kind: int, params: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Exact distances (M, n) [m] from points p (M, n, 3), each row in the frame of its own primitive of one
+    kind with parameters (M, 4) (``_primitive``), to that primitive (0 inside)."""
+    if kind == _BOX:
+        gap = np.maximum(np.abs(p) - params[:, None, :3], 0.0)
+        return np.sqrt(np.sum(gap * gap, axis=-1))
+    r = params[:, 0:1]
+    if kind == _SPHERE:
+        return np.maximum(np.sqrt(np.sum(p * p, axis=-1)) - r, 0.0)
+    hl = params[:, 1:2]
+    if kind == _CAPSULE:
+        z = p[..., 2] - np.clip(p[..., 2], -hl, hl)
+        return np.maximum(np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2 + z * z) - r, 0.0)
+    radial = np.maximum(np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2) - r, 0.0)
+    axial = np.maximum(np.abs(p[..., 2]) - hl, 0.0)
+    return np.sqrt(radial * radial + axial * axial)
+
+
 class CollisionChecker:
     """Checks batches of states ``Q`` (S, n_arm + n_hand) [rad] (arm then hand joints) of one robot.
 
-    Not thread-safe (one pinocchio data); give each worker its own (it is cheap to build).
+    Not thread-safe (its caches and coal request); give each worker its own (it is cheap to build).
     """
 
     def __init__(self, model: RobotModel) -> None:
         self.model = model
         self._pm = model.model
-        self._data = self._pm.createData()
         self._gm = model.collision_model
-        self._gdata = self._gm.createData()
         objs = self._gm.geometryObjects
         self.n_geoms = len(objs)
         self._geoms = [o.geometry for o in objs]
@@ -92,13 +160,52 @@ class CollisionChecker:
         self._pair_b = np.array([b for _, b in pairs], dtype=np.int64)
         self._pair_r = self._radius[self._pair_a] + self._radius[self._pair_b]
         self._idx_q = np.concatenate((model.arm_idx_q, model.hand_idx_q))
+        self._placer = GeomPlacer(model)
+        hand = set(model.hand_geom_ids)
+        tables = {spacing: SphereTable(self._geoms, spacing) for spacing in (_COVER_SPACING_HAND, _COVER_SPACING_ARM)}
+        covers = [tables[_COVER_SPACING_HAND if g in hand else _COVER_SPACING_ARM].outer[g] for g in range(self.n_geoms)]
+        self._cover_n = np.array([len(r) for _, r in covers])  # spheres per geom (``_pair_side`` compares them)
+        for g in self.fixed_ids:  # never placed against the scene, and in self pairs measured exactly unless they
+            covers[g] = (self._centre_local[g][None, :], self._radius[g:g + 1])  # are no primitive: one sphere then
+        # every geom's outer spheres in one flat list: centres (N, 3) in the geom's frame, radii (N,) [m]; geom g's
+        # are the _cover_n[g] from _cover_start[g]
+        self._cover_c = np.vstack([c for c, _ in covers])
+        self._cover_r = np.concatenate([r for _, r in covers])
+        self._cover_start = np.cumsum([0] + [len(r) for _, r in covers[:-1]]).astype(np.int64)
+        self._cover_count = np.array([len(r) for _, r in covers], dtype=np.int64)
+        # per self pair: the geom measured exactly and the one whose sphere cover is measured against it
+        # (kind -1: neither is a primitive, coal decides), see ``_pair_side``
+        sides = [self._pair_side(int(a), int(b)) for a, b in zip(self._pair_a, self._pair_b)]
+        self._pair_shape = np.array([sd[0] if sd else 0 for sd in sides], dtype=np.int64)
+        self._pair_spheres = np.array([sd[1] if sd else 0 for sd in sides], dtype=np.int64)
+        prims = [_primitive(self._geoms[int(g)]) if sd else None for g, sd in zip(self._pair_shape, sides)]
+        self._pair_kind = np.array([-1 if pr is None else pr[0] for pr in prims], dtype=np.int64)
+        self._pair_params = np.array([np.zeros(4) if pr is None else pr[1] for pr in prims]).reshape(-1, 4)
         self._request = coal.CollisionRequest()
         self._result = coal.CollisionResult()
         self._fixed_cache: dict[int, tuple[SceneObstacle, bool]] = {}
+        self._occupancy_cache: dict[int, tuple[SceneObstacle, Occupancy | None]] = {}
+        self._reach_cache: dict[bytes, float] = {}
         self.weights = self._lever_arms()
         self.weights.setflags(write=False)
+        # every point of a moving geom lies within weights[0] of the first arm joint's origin (the fixed geoms are
+        # checked by coal once per scene): the occupancy grids cover that, and a hand backed off by a standoff
+        half = float(self.weights[0]) + _REGION_MARGIN
+        self.region = (model.p_world_first_joint - half, model.p_world_first_joint + half)  # (3,) corners [m]
         self.n_states_checked = 0
         self.n_narrow_phase = 0
+
+    def _pair_side(self, a: int, b: int) -> tuple[int, int] | None:
+        """(shape, spheres): the geom of the pair measured exactly and the one whose sphere cover is measured
+        (the one with fewer spheres where both are primitives), or None when neither is a primitive."""
+        exact = [g for g in (a, b) if _primitive(self._geoms[g]) is not None]
+        if not exact:
+            return None
+        if len(exact) == 2:
+            shape = a if self._cover_n[a] >= self._cover_n[b] else b  # the sphere side: fewer spheres
+        else:
+            shape = exact[0]
+        return shape, (b if shape == a else a)
 
     # ------------------------------------------------------------------------------------------ metric
     def _lever_arms(self) -> np.ndarray:
@@ -136,28 +243,21 @@ class CollisionChecker:
     def finger_reach(self, q_hand: np.ndarray) -> float:
         """How far along out from the palm the fingers' geometry reaches at these hand joints [m] (their
         bounding spheres' farthest point)."""
-        T = self.model.hand_placements(np.asarray(q_hand, dtype=np.float64))  # (G, 4, 4) palm frame
-        fingers = ~self.palm_mask
-        z = np.einsum("gj,gj->g", T[fingers, 2, :3], self._centre_local[self.hand_ids[fingers]]) + T[fingers, 2, 3]
-        return float(np.max(z + self._radius[self.hand_ids[fingers]])) if fingers.any() else 0.0
+        q_hand = np.asarray(q_hand, dtype=np.float64)
+        key = q_hand.tobytes()
+        reach = self._reach_cache.get(key)
+        if reach is None:
+            T = self.model.hand_placements(q_hand)  # (G, 4, 4) palm frame
+            fingers = ~self.palm_mask
+            ids = self.hand_ids[fingers]
+            z = np.einsum("gj,gj->g", T[fingers, 2, :3], self._centre_local[ids]) + T[fingers, 2, 3]
+            reach = float(np.max(z + self._radius[ids])) if fingers.any() else 0.0
+            if len(self._reach_cache) > 64:
+                self._reach_cache.clear()
+            self._reach_cache[key] = reach
+        return reach
 
-    # ---------------------------------------------------------------------------------------- checking
-    def _place(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Geom poses (S, G, 4, 4) and palm out axes (S, 3) of states Q (S, n)."""
-        S = len(Q)
-        T = np.empty((S, self.n_geoms, 4, 4))
-        out = np.empty((S, 3))
-        fid = self.model.palm_frame_id
-        Q_full = np.tile(self.model.q_neutral, (S, 1))
-        Q_full[:, self._idx_q] = Q
-        for s in range(S):
-            pin.forwardKinematics(self._pm, self._data, Q_full[s])
-            pin.updateGeometryPlacements(self._pm, self._data, self._gm, self._gdata)
-            out[s] = pin.updateFramePlacement(self._pm, self._data, fid).rotation[:, 2]
-            for g, M in enumerate(self._gdata.oMg):
-                T[s, g] = M.homogeneous
-        return T, out
-
+    # ------------------------------------------------------------------------------------ scene tests
     def _fixed_free(self, scene: SceneObstacle) -> bool:
         hit = self._fixed_cache.get(id(scene))
         if hit is not None and hit[0] is scene:
@@ -171,25 +271,80 @@ class CollisionChecker:
         self._fixed_cache[id(scene)] = (scene, free)
         return free
 
-    def _near(self, centres: np.ndarray, ids: np.ndarray, scene: SceneObstacle) -> np.ndarray:
-        """(S, len(ids)) bool: the geoms whose bounding sphere may reach the scene."""
-        S = centres.shape[0]
-        if scene.obstacle is None or len(ids) == 0:
-            return np.zeros((S, len(ids)), dtype=bool)
-        if scene.tree is None:
-            return np.ones((S, len(ids)), dtype=bool)
-        r = self._radius[ids] + scene.inflation
-        d, _ = scene.tree.query(centres.reshape(-1, 3), k=1, distance_upper_bound=float(r.max()))
-        return d.reshape(S, len(ids)) <= r[None, :]
+    def occupancy(self, scene: SceneObstacle) -> Occupancy | None:
+        """The scene's occupancy grid over the robot's reach (built on first use, kept for a few scenes), or
+        None when the scene's obstacle is not an octree."""
+        hit = self._occupancy_cache.get(id(scene))
+        if hit is not None and hit[0] is scene:
+            return hit[1]
+        if len(self._occupancy_cache) >= _CACHE:
+            self._occupancy_cache.pop(next(iter(self._occupancy_cache)))
+        if scene.points is not None:
+            occ = Occupancy.from_points(scene.points, scene.resolution, self.region)
+        else:
+            occ = None if scene.obstacle is None else Occupancy.from_obstacle(scene.obstacle, self.region)
+        self._occupancy_cache[id(scene)] = (scene, occ)
+        return occ
 
-    def _collides(self, g: int, T: np.ndarray, other, T_other: coal.Transform3s) -> bool:
+    def _pending(self, R: np.ndarray, t: np.ndarray, centres: np.ndarray, ids: np.ndarray,
+                 scene: SceneObstacle) -> np.ndarray:
+        """(S, k) bool: the geoms ``ids`` (k,) placed at R (S, k, 3, 3), t (S, k, 3), their bounding spheres at
+        ``centres`` (S, k, 3), that coal must check against the scene (the rest certainly touch nothing of it)."""
+        S, k = R.shape[0], len(ids)
+        if scene.obstacle is None or k == 0 or S == 0:
+            return np.zeros((S, k), dtype=bool)
+        occ = self.occupancy(scene)
+        if occ is None:
+            if scene.tree is None:
+                return np.ones((S, k), dtype=bool)
+            r = self._radius[ids] + scene.inflation
+            d, _ = scene.tree.query(centres.reshape(-1, 3), k=1, distance_upper_bound=float(r.max()))
+            return d.reshape(S, k) <= r[None, :]
+        pending = ~occ.clear_spheres(centres, self._radius[ids][None, :])
+        rs, rj = np.nonzero(pending)
+        if rs.size:  # the bounding spheres that meet a cell: every sphere of the geom's cover, all in one batch
+            g = ids[rj]
+            item, run, first = _ragged(self._cover_start[g], self._cover_count[g])
+            p = _rotate(R[rs, rj][run], self._cover_c[item]) + t[rs, rj][run]  # (T, 3) sphere centres
+            blocked = ~occ.clear_spheres(p, self._cover_r[item])
+            clear = np.add.reduceat(blocked, first) == 0
+            pending[rs[clear], rj[clear]] = False
+        return pending
+
+    def _self_pending(self, R: np.ndarray, t: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """(S, P) bool: the self pairs coal must check at geoms placed at R (S, G, 3, 3), t (S, G, 3), their
+        bounding spheres at ``centres`` (S, G, 3)."""
+        gap = centres[:, self._pair_a] - centres[:, self._pair_b]
+        pending = np.sum(gap * gap, axis=-1) <= (self._pair_r + 1e-6) ** 2
+        rs, rp = np.nonzero(pending & (self._pair_kind >= 0)[None, :])
+        if rs.size == 0:
+            return pending
+        # the pairs whose bounding spheres meet: the smaller geom's sphere cover against the other's exact shape
+        sph, shp = self._pair_spheres[rp], self._pair_shape[rp]
+        item, run, first = _ragged(self._cover_start[sph], self._cover_count[sph])
+        world = _rotate(R[rs, sph][run], self._cover_c[item]) + t[rs, sph][run]  # (T, 3) sphere centres
+        local = _rotate_back(R[rs, shp][run], world - t[rs, shp][run])  # in the shape's frame
+        kinds = self._pair_kind[rp][run]
+        near = np.zeros(len(item), dtype=bool)
+        for kind in np.unique(kinds).tolist():
+            m = np.flatnonzero(kinds == kind)
+            d = _shape_distance(kind, self._pair_params[rp[run[m]]], local[m][:, None, :])[:, 0]
+            near[m] = d <= self._cover_r[item[m]] + _APART
+        apart = np.add.reduceat(near, first) == 0
+        pending[rs[apart], rp[apart]] = False
+        return pending
+
+    def _collides(self, g: int, R: np.ndarray, t: np.ndarray, other, T_other: coal.Transform3s) -> bool:
         self._result.clear()
         self.n_narrow_phase += 1
-        return bool(coal.collide(self._geoms[g], coal.Transform3s(T[:3, :3], T[:3, 3]), other, T_other,
-                                 self._request, self._result))
+        return bool(coal.collide(self._geoms[g], coal.Transform3s(R, t), other, T_other, self._request, self._result))
 
-    def _first_invalid(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle,
-                       standoff: float, stop: bool, palm_scene: SceneObstacle | None = None) -> np.ndarray:
+    # ---------------------------------------------------------------------------------------- checking
+    def _check(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle, standoff: float,
+               stop: bool, palm_scene: SceneObstacle | None, group: np.ndarray | None = None) -> np.ndarray:
+        """(S,) bool validity of states Q (S, n). With ``stop``, the states form motions (``group`` (S,) int:
+        the motion of each state; None: one motion) and a motion's states are all False from its first
+        colliding state on (the rest of it is not checked)."""
         Q = np.atleast_2d(np.asarray(Q, dtype=np.float64))
         n = self.model.n_arm + self.model.n_hand
         if Q.ndim != 2 or Q.shape[1] != n:
@@ -198,27 +353,36 @@ class CollisionChecker:
         valid = np.ones(S, dtype=bool)
         if S == 0:
             return valid
-        if not (self._fixed_free(arm_scene)):
+        if not self._fixed_free(arm_scene):
             valid[:] = False
             return valid
-        T, out = self._place(Q)
+        group = np.zeros(S, dtype=np.int64) if group is None else np.asarray(group, dtype=np.int64)
+        Q_full = np.tile(self.model.q_neutral, (S, 1))
+        Q_full[:, self._idx_q] = Q
+        R, t, out = self._placer.place(Q_full)
         self.n_states_checked += S
-        centres = np.einsum("sgij,gj->sgi", T[:, :, :3, :3], self._centre_local) + T[:, :, :3, 3]
-        hand_centres = centres[:, self.hand_ids] - standoff * out[:, None, :]
-        near_arm = self._near(centres[:, self.arm_ids], self.arm_ids, arm_scene)
-        near_hand = self._near(hand_centres, self.hand_ids, hand_scene)
+        centres = _rotate(R, self._centre_local) + t  # (S, G, 3) bounding sphere centres
+        shift = standoff * out[:, None, :]
+        t_hand, c_hand = t[:, self.hand_ids] - shift, centres[:, self.hand_ids] - shift
+        R_hand = R[:, self.hand_ids]
         palm_scene = palm_scene or hand_scene
-        if palm_scene is not hand_scene:
-            near_hand[:, self.palm_mask] = False
-            near_palm = self._near(hand_centres[:, self.palm_mask], self.hand_ids[self.palm_mask], palm_scene)
-            near_hand[:, self.palm_mask] = near_palm
-        gap = np.linalg.norm(centres[:, self._pair_a] - centres[:, self._pair_b], axis=-1)
-        near_self = gap <= self._pair_r[None, :]
-        # narrow phase: every (state, test) the broad phase left, in state order
-        s_arm, k_arm = np.nonzero(near_arm)
-        s_hand, k_hand = np.nonzero(near_hand)
-        s_self, k_self = np.nonzero(near_self)
+        arm = self.arm_ids
+        pend_arm = self._pending(R[:, arm], t[:, arm], centres[:, arm], arm, arm_scene)
+        if palm_scene is hand_scene:
+            pend_hand = self._pending(R_hand, t_hand, c_hand, self.hand_ids, hand_scene)
+        else:
+            pend_hand = np.zeros((S, len(self.hand_ids)), dtype=bool)
+            for mask, scene in ((~self.palm_mask, hand_scene), (self.palm_mask, palm_scene)):
+                pend_hand[:, mask] = self._pending(R_hand[:, mask], t_hand[:, mask], c_hand[:, mask],
+                                                   self.hand_ids[mask], scene)
+        pend_self = self._self_pending(R, t, centres)
+        # coal on what is left, in state order
+        s_arm, k_arm = np.nonzero(pend_arm)
+        s_hand, k_hand = np.nonzero(pend_hand)
+        s_self, k_self = np.nonzero(pend_self)
         state = np.concatenate((s_arm, s_hand, s_self))
+        if state.size == 0:
+            return valid
         kind = np.concatenate((np.zeros(len(s_arm), np.int8), np.ones(len(s_hand), np.int8),
                                np.full(len(s_self), 2, np.int8)))
         index = np.concatenate((k_arm, k_hand, k_self))
@@ -226,30 +390,50 @@ class CollisionChecker:
         arm_parts = (arm_scene.obstacle.collisionGeometry(), arm_scene.obstacle.getTransform()) \
             if len(s_arm) else None
         hand_parts = (hand_scene.obstacle.collisionGeometry(), hand_scene.obstacle.getTransform()) \
-            if near_hand[:, ~self.palm_mask].any() else None
+            if pend_hand[:, ~self.palm_mask].any() else None
         palm_parts = (palm_scene.obstacle.collisionGeometry(), palm_scene.obstacle.getTransform()) \
-            if near_hand[:, self.palm_mask].any() else None
-        for s, t, k in zip(state[order].tolist(), kind[order].tolist(), index[order].tolist()):
-            if not valid[s]:
+            if pend_hand[:, self.palm_mask].any() else None
+        dead = np.zeros(int(group.max()) + 1, dtype=bool)
+        for s, kd, k in zip(state[order].tolist(), kind[order].tolist(), index[order].tolist()):
+            if not valid[s] or dead[group[s]]:
                 continue
-            if t == 0:
+            if kd == 0:
                 g = int(self.arm_ids[k])
-                hit = self._collides(g, T[s, g], *arm_parts)
-            elif t == 1:
-                g = int(self.hand_ids[k])
-                Tg = T[s, g].copy()
-                Tg[:3, 3] -= standoff * out[s]
-                hit = self._collides(g, Tg, *(palm_parts if self.palm_mask[k] else hand_parts))
+                hit = self._collides(g, R[s, g], t[s, g], *arm_parts)
+            elif kd == 1:
+                hit = self._collides(int(self.hand_ids[k]), R_hand[s, k], t_hand[s, k],
+                                     *(palm_parts if self.palm_mask[k] else hand_parts))
             else:
                 a, b = int(self._pair_a[k]), int(self._pair_b[k])
-                Tb = T[s, b]
-                hit = self._collides(a, T[s, a], self._geoms[b], coal.Transform3s(Tb[:3, :3], Tb[:3, 3]))
+                hit = self._collides(a, R[s, a], t[s, a], self._geoms[b], coal.Transform3s(R[s, b], t[s, b]))
             if hit:
                 valid[s] = False
                 if stop:
-                    valid[:] = False
-                    return valid
+                    dead[group[s]] = True
+                    if dead.all():
+                        break
+        if stop:
+            valid &= ~dead[group]
         return valid
+
+    def _first_invalid(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle,
+                       standoff: float, stop: bool, palm_scene: SceneObstacle | None = None,
+                       group: np.ndarray | None = None) -> np.ndarray:
+        """``_check``; with ``stop``, the first ``_FIRST_CHUNK`` states on their own first, so that a motion
+        that collides there costs no more."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=np.float64))
+        if not stop or len(Q) <= 2 * _FIRST_CHUNK:
+            return self._check(Q, arm_scene, hand_scene, standoff, stop, palm_scene, group)
+        group = np.zeros(len(Q), dtype=np.int64) if group is None else np.asarray(group, dtype=np.int64)
+        head = self._check(Q[:_FIRST_CHUNK], arm_scene, hand_scene, standoff, stop, palm_scene, group[:_FIRST_CHUNK])
+        dead = np.zeros(int(group.max()) + 1, dtype=bool)
+        dead[group[:_FIRST_CHUNK][~head]] = True
+        valid = ~dead[group]
+        rest = np.flatnonzero(valid[_FIRST_CHUNK:]) + _FIRST_CHUNK
+        if rest.size:
+            valid[rest] = self._check(Q[rest], arm_scene, hand_scene, standoff, stop, palm_scene, group[rest])
+            dead[group[rest][~valid[rest]]] = True
+        return valid & ~dead[group]
 
     def valid(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle | None = None,
               standoff: float = 0.0, palm_scene: SceneObstacle | None = None) -> np.ndarray:
@@ -276,3 +460,26 @@ class CollisionChecker:
         if len(inner) == 0:
             return True
         return self.all_valid(inner[bisection_order(len(inner))], arm_scene, hand_scene, standoff, palm_scene)
+
+    def motions_valid(self, motions: Sequence[tuple[np.ndarray, np.ndarray]], resolution: float,
+                      arm_scene: SceneObstacle, hand_scene: SceneObstacle | None = None, standoff: float = 0.0,
+                      palm_scene: SceneObstacle | None = None) -> np.ndarray:
+        """(M,) bool: ``motion_valid`` of each motion (a, b), all checked in one batch: the motions' states
+        coarse-to-fine across all of them (every motion's middle first), each motion stopping at its first
+        colliding state."""
+        hand_scene = hand_scene or arm_scene
+        states, group, level = [], [], []
+        for m, (a, b) in enumerate(motions):
+            inner = self.interpolate(np.asarray(a, float), np.asarray(b, float), resolution)
+            if len(inner):
+                states.append(inner[bisection_order(len(inner))])
+                group.append(np.full(len(inner), m, dtype=np.int64))
+                level.append(np.arange(len(inner)) / len(inner))
+        ok = np.ones(len(motions), dtype=bool)
+        if not states:
+            return ok
+        order = np.argsort(np.concatenate(level), kind="stable")
+        Q, g = np.vstack(states)[order], np.concatenate(group)[order]
+        valid = self._first_invalid(Q, arm_scene, hand_scene, standoff, True, palm_scene, g)
+        ok[np.unique(g[~valid])] = False
+        return ok

@@ -3,13 +3,15 @@
 The target segment's points are an obstacle for the whole transit and for the arm throughout; near the grasp
 the hand must touch them, so the approach's contact zone and the lift check the hand against the scene
 without them (and the lift checks the arm without them too: the object moves with the hand).
-Each obstacle also keeps a kd-tree of its points for the checker's broad phase.
+Each obstacle keeps its points, from which the checker builds its occupancy grid (``occupancy.Occupancy``);
+a kd-tree of the points (the broad phase when there is no grid) is built only when asked for.
 """
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -22,26 +24,38 @@ __all__ = ["PlanningScene", "SceneObstacle"]
 _tokens = itertools.count(1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SceneObstacle:
-    """One obstacle: a coal octree (or None when empty) and the kd-tree of its points.
+    """One obstacle: a coal octree (or None when empty) and the points it was built from.
 
     Attributes:
         obstacle: coal collision object, or None for nothing.
-        tree: kd-tree of the (N, 3) world points [m], or None (no broad phase: every geom goes to coal).
-        inflation: how far an occupied octree cell reaches beyond its point [m] (the cell's diagonal).
+        points: (N, 3) world points [m] the octree was built from (read-only), or None for an obstacle given
+            ready-made.
+        resolution: the octree's leaf size [m] (0 when not built from points).
     """
 
     obstacle: Obstacle
-    tree: cKDTree | None
-    inflation: float
+    points: np.ndarray | None = None
+    resolution: float = 0.0
 
     @classmethod
     def from_points(cls, points_world: np.ndarray, resolution: float) -> "SceneObstacle":
         if len(points_world) == 0:
-            return cls(None, None, 0.0)
-        return cls(obstacle_from_points(points_world, resolution), cKDTree(points_world),
-                   float(np.sqrt(3.0) * resolution))
+            return cls(None)
+        points = np.array(points_world, dtype=np.float64)
+        points.setflags(write=False)
+        return cls(obstacle_from_points(points, resolution), points, float(resolution))
+
+    @cached_property
+    def tree(self) -> cKDTree | None:
+        """kd-tree of the points (built on first use), or None (no points: no broad phase, coal decides)."""
+        return None if self.points is None else cKDTree(self.points)
+
+    @property
+    def inflation(self) -> float:
+        """How far an occupied octree cell reaches beyond its point [m] (the cell's diagonal)."""
+        return float(np.sqrt(3.0) * self.resolution)
 
 
 @dataclass(frozen=True)
@@ -78,10 +92,10 @@ class PlanningScene:
     @classmethod
     def from_obstacle(cls, obstacle: Obstacle) -> "PlanningScene":
         """From a ready coal obstacle (no target separation and no broad phase: slower)."""
-        o = SceneObstacle(obstacle, None, 0.0)
+        o = SceneObstacle(obstacle)
         return cls(o, o)
 
     @classmethod
     def empty(cls) -> "PlanningScene":
-        o = SceneObstacle(None, None, 0.0)
+        o = SceneObstacle(None)
         return cls(o, o)
