@@ -36,6 +36,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from stairgrasp.services.robot_model.chain_fk import chain_placements
 from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
@@ -200,6 +201,7 @@ class RobotModel:
         self._cover_flat: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the covers as flat arrays
         self._fk_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # see hand_self_collisions
         self._chains: dict[tuple[int, ...], list[tuple] | None] = {}  # see _revolute_chain (read-only once built)
+        self._chains_packed: dict[tuple[int, ...], tuple] = {}  # the chains as arrays (see _placements)
         self._geom_frames = [(o.parentJoint, o.placement.rotation.copy(), o.placement.translation.copy())
                              for o in self.collision_model.geometryObjects]  # joint, placement in its frame
         hand_set = set(self.hand_geom_ids)
@@ -581,32 +583,28 @@ class RobotModel:
 
     def _placements(self, Q: np.ndarray, geom_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """World rotations (B, G, 3, 3) and translations (B, G, 3) of geoms at configurations Q (B, nq): forward
-        kinematics in numpy for all configurations at once when every joint above the geoms is a revolute
-        joint (pinocchio per configuration otherwise); the same placements as pinocchio's to rounding."""
+        kinematics for all configurations at once when every joint above the geoms is a revolute joint
+        (compiled, ``chain_fk``; pinocchio per configuration otherwise); the same placements as pinocchio's to
+        rounding."""
         Q = np.asarray(Q, dtype=np.float64).reshape(-1, self.model.nq)
         chain = self._revolute_chain(tuple(geom_ids))
         if chain is None:
             return self._placements_pinocchio(Q, geom_ids)
-        B = Q.shape[0]
-
-        def times(A: np.ndarray, M: np.ndarray) -> np.ndarray:  # (B, 3, 3) @ (3, k) as one (3B, 3) product
-            return (A.reshape(-1, 3) @ M).reshape(B, 3, -1)
-
-        R_joint: dict[int, np.ndarray] = {0: np.broadcast_to(np.eye(3), (B, 3, 3))}
-        t_joint: dict[int, np.ndarray] = {0: np.zeros((B, 3))}
-        for j, parent, R_place, t_place, K, iq in chain:  # oMi[j] = oMi[parent] * placement * rot(axis, q)
-            Rp = R_joint[parent]
-            R0 = times(Rp, R_place)  # (B, 3, 3); rot = I + sin K + (1 - cos) K^2 (Rodrigues)
-            q = Q[:, iq][:, None, None]
-            R_joint[j] = R0 + np.sin(q) * times(R0, K) + (1.0 - np.cos(q)) * times(R0, K @ K)
-            t_joint[j] = t_joint[parent] + times(Rp, t_place[:, None])[..., 0]
-        R = np.empty((B, len(geom_ids), 3, 3))
-        t = np.empty((B, len(geom_ids), 3))
-        for g, i in enumerate(geom_ids):
-            j, R_geom, t_geom = self._geom_frames[i]
-            R[:, g] = times(R_joint[j], R_geom)
-            t[:, g] = times(R_joint[j], t_geom[:, None])[..., 0] + t_joint[j]
-        return R, t
+        key = tuple(geom_ids)
+        packed = self._chains_packed.get(key)
+        if packed is None:  # the chain and the geoms' frames as arrays for the compiled FK (``chain_fk``)
+            at = {j: n for n, (j, *_rest) in enumerate(chain)}
+            frames = [self._geom_frames[i] for i in geom_ids]
+            packed = self._chains_packed[key] = (
+                np.array([at.get(c[1], -1) for c in chain], dtype=np.int64),
+                np.array([c[2] for c in chain], dtype=np.float64).reshape(-1, 3, 3),
+                np.array([c[3] for c in chain], dtype=np.float64).reshape(-1, 3),
+                np.array([c[4] for c in chain], dtype=np.float64).reshape(-1, 3, 3),
+                np.array([c[5] for c in chain], dtype=np.int64),
+                np.array([at.get(j, -1) for j, _, _ in frames], dtype=np.int64),
+                np.array([R for _, R, _ in frames], dtype=np.float64).reshape(-1, 3, 3),
+                np.array([t for _, _, t in frames], dtype=np.float64).reshape(-1, 3))
+        return chain_placements(np.ascontiguousarray(Q), *packed)
 
     def _revolute_chain(self, geom_ids: tuple[int, ...]) -> list[tuple] | None:
         """The joints above these geoms, parents first, as (joint id, parent id, placement rotation (3, 3),
