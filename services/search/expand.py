@@ -232,15 +232,18 @@ def expand(
 
     counts["too_wide"] += int(np.count_nonzero(start < 0))
     counts["no_free_opening"] += int(np.count_nonzero((start >= 0) & (found < 0)))
-    candidates: list[Candidate] = []
-    for row, s in zip(*np.nonzero((start >= 0) & (found >= 0))):  # row-major: point, direction, ..., spread
-        n, spread, o = free_rows[row], spreads[s], found[row, s]
-        k, _, _, s_palm, _ = configs[rec.config[n]]
-        counts["kept"] += 1
-        candidates.append(Candidate(
-            q_arm=rec.q_arm[n].copy(), q_hand=table.entries[(spread, openings[o])][0].copy(),
-            T_world_palm=rec.T_world_palm[n].copy(), spread=spread, opening=float(openings[o]),
-            point_index=k, standoff=float(s_palm)))
+    kept_rows, kept_spreads = np.nonzero((start >= 0) & (found >= 0))  # row-major: point, direction, ..., spread
+    counts["kept"] += int(kept_rows.size)
+    kept_n = free_rows[kept_rows]
+    kept_o = found[kept_rows, kept_spreads]
+    # one array per field, each candidate a read-only row of it
+    Q_kept, T_kept = rec.q_arm[kept_n], rec.T_world_palm[kept_n]
+    H_kept = np.array([table.entries[(spreads[s], openings[o])][0] for s, o in zip(kept_spreads.tolist(),
+                                                                               kept_o.tolist())])
+    config_of = rec.config[kept_n].tolist()
+    candidates = [Candidate(q_arm=Q_kept[i], q_hand=H_kept[i], T_world_palm=T_kept[i], spread=spreads[s],
+                            opening=float(openings[o]), point_index=configs[c][0], standoff=float(configs[c][3]))
+                  for i, (s, o, c) in enumerate(zip(kept_spreads.tolist(), kept_o.tolist(), config_of))]
 
     ms = clock.ms
     funnel = Funnel(**counts, ms_ik=ms["ik"], ms_arm_collision=ms["arm_collision"],
@@ -359,17 +362,27 @@ def _solve_closed_form(model: RobotModel, todo: list[tuple[int, np.ndarray, list
     """Per point of ``todo``: (q_arm, yaw, pitch, out, standoff) of every direction and standoff the closed-form
     IK reaches (the palm site ``standoff`` back along -out from the point), direction-major, the solution nearest
     the seed posture ``home`` (palm targets beyond the arm's reach bound are skipped)."""
-    rows = [(n, p - s * d[2], d, float(s)) for n, (_, p, dirs) in enumerate(todo) for d in dirs for s in standoffs]
-    rows = [r for r in rows if float(np.linalg.norm(r[1] - model.p_world_first_joint)) <= model.reach]
     out: list[list[tuple[np.ndarray, float, float, np.ndarray, float]]] = [[] for _ in todo]
-    if not rows:
+    index = [(n, d) for n, (_, _, dirs) in enumerate(todo) for d in range(len(dirs))]  # direction-major
+    if not index or standoffs.size == 0:
         return out
-    P = np.array([r[1] for r in rows])
-    O = np.array([r[2][2] for r in rows])
-    q, ok = model.closed_form_ik.solve(P, O, np.tile(home, (len(rows), 1)))
+    G = standoffs.size
+    point = np.array([todo[n][1] for n, _ in index])  # (D, 3)
+    outs = np.array([todo[n][2][d][2] for n, d in index])  # (D, 3)
+    P = (point[:, None, :] - standoffs[None, :, None] * outs[:, None, :]).reshape(-1, 3)  # (D * G, 3) palm sites
+    O = np.repeat(outs, G, axis=0)
+    # within the reach bound; rows within 1e-9 m of it are measured as the bound has always been measured
+    dist = np.sqrt(np.sum((P - model.p_world_first_joint) ** 2, axis=1))
+    near = np.flatnonzero(np.abs(dist - model.reach) < 1e-9)
+    dist[near] = [float(np.linalg.norm(P[i] - model.p_world_first_joint)) for i in near]
+    keep = np.flatnonzero(dist <= model.reach)
+    if keep.size == 0:
+        return out
+    q, ok = model.closed_form_ik.solve(P[keep], O[keep], np.tile(home, (keep.size, 1)))
     for i in np.flatnonzero(ok):
-        n, _, (yaw, pitch, direction), s = rows[i]
-        out[n].append((q[i].copy(), yaw, pitch, direction, s))
+        n, d = index[keep[i] // G]
+        yaw, pitch, direction = todo[n][2][d]
+        out[n].append((q[i].copy(), yaw, pitch, direction, float(standoffs[keep[i] % G])))
     return out
 
 
