@@ -373,3 +373,24 @@ def test_batched_hand_self_collision_equals_one_at_a_time(stair2: RobotModel) ->
     np.testing.assert_array_equal(stair2.hand_self_collisions(q_arms, q_hands), expected)
     T = np.array([stair2.fk_arm(a) for a in q_arms])
     np.testing.assert_array_equal(stair2.clone().hand_self_collisions(q_arms, q_hands, T), expected)
+
+
+def test_sphere_screen_of_self_pairs_never_skips_a_colliding_pair(stair2: RobotModel) -> None:
+    """``RobotModel._spheres_meet`` (compiled, ``robot_model.self_pairs``): on random configurations, every one
+    where pinocchio finds an arm or hand-arm self-collision is screened in, and most free ones are screened out
+    (so pinocchio is asked rarely)."""
+    rng = np.random.default_rng(34)
+    hand = stair2.hand
+    Q = np.array([stair2.q_full(random_q_arm(stair2, rng), hand.joint_values(hand.spread_names[rng.integers(2)],
+                                                                             float(rng.uniform())))
+                  for _ in range(1000)])
+    ids = list(range(len(stair2.geom_names)))
+    R, t = stair2._placements(Q, ids)
+    hits = 0
+    for pairs, which in ((stair2._arm_pairs, "arm"), (stair2._hand_pairs, "hand")):
+        near = stair2._spheres_meet(R, t, ids, pairs)
+        truth = np.array([bool(stair2._update(q) or stair2._self_collides(which)) for q in Q])
+        assert np.all(near[truth]), which
+        assert np.mean(near[~truth]) < 0.9, which
+        hits += int(truth.sum())
+    assert hits > 10  # random configurations do fold the arm into itself

@@ -1,6 +1,7 @@
 """``bench search``: the grasp search core on a box on the table, 20 grasp points, naive / roll / full.
 
-Prints the time per search (median and minimum over repeats: the machine is shared), the funnel, IK solves
+Prints the process's first full search apart (numba's kernels are compiled, or loaded from its cache, on first
+use), then the time per search (median and minimum over repeats: the machine is shared), the funnel, IK solves
 per second (inside search and on random targets, closed-form and damped least squares) and collision checks
 per second (one coal call at a time, and batched with the voxel pre-classification and the distance field).
 ``full`` runs twice: with the robot's closed-form IK (the default) and with DLS (``closed_form_ik=False``); and
@@ -127,6 +128,17 @@ def collision_rates(model: RobotModel, obstacle, rng: np.random.Generator, n: in
     verdict[unsure] = shapes.refine(fielded, np.zeros(unsure.size, dtype=np.int64), R_geom[unsure], t_geom[unsure])
     out["hand_geom_classified_per_s (grid + distance field, incl. build)"] = n / (time.perf_counter() - t)
     out["hand_geom_left_to_coal (grid + field) [%]"] = 100.0 * float(np.mean(verdict == 2))
+    ids = np.zeros(n, dtype=np.int64)
+    shapes.verdicts(fielded, ids[:1], R_geom[:1], t_geom[:1])  # compiled on first use: not timed
+    shapes.cubes(fielded, ids[:1], R_geom[:1], t_geom[:1])
+    t = time.perf_counter()
+    verdict = shapes.verdicts(fielded, ids, R_geom, t_geom)
+    unsure = np.flatnonzero(verdict == 2)
+    verdict[unsure] = shapes.cubes(fielded, ids[unsure], R_geom[unsure], t_geom[unsure])
+    out["hand_geom_classified_per_s (compiled grid + field + cube tests, grid built)"] = n / (time.perf_counter() - t)
+    out["hand_geom_left_to_coal (compiled) [%]"] = 100.0 * float(np.mean(verdict == 2))
+    out["compiled / coal checks per s [ratio]"] = (out["hand_geom_classified_per_s (compiled grid + field + cube "
+                                                   "tests, grid built)"] / out["hand_geom_checks_per_s"])
     t = time.perf_counter()
     for q in qs:
         model.arm_in_collision(q, obstacle)
@@ -158,6 +170,13 @@ def run(options: BenchOptions) -> dict[str, Any]:
     obstacle = obstacle_from_points(scene.cloud, 0.01)
     lines = [f"robot {robot}: {len(scene.cloud)} cloud points, octree in {(time.perf_counter() - t) * 1e3:.1f} ms, "
              f"closed-form IK: {model.closed_form_ik is not None}"]
+    # the process's first search: the compiled kernels (numba, robot_model) are compiled or loaded from their
+    # cache, the hand table built; reported apart from the timed repeats below
+    t = time.perf_counter()
+    expand(scene.grasp_points, obstacle, model, config=SearchConfig(mode="full"))
+    first_ms = (time.perf_counter() - t) * 1e3
+    lines.append(f"first full search in this process (kernels compiled or loaded from numba's cache): "
+                 f"{first_ms:.0f} ms")
     runs = [("naive", SearchConfig(mode="naive")), ("roll", SearchConfig(mode="roll")),
             ("full", SearchConfig(mode="full")), ("full/dls", SearchConfig(mode="full", closed_form_ik=False))]
     modes: dict[str, Any] = {}
@@ -197,10 +216,10 @@ def run(options: BenchOptions) -> dict[str, Any]:
         lines.append(f"IK ({name}) on random reachable targets: {rate:.0f} solves/s, {ok:.0%} solved")
     collisions = collision_rates(model, obstacle, rng)
     for k, v in collisions.items():
-        lines.append(f"{k}: {v:.0f}")
+        lines.append(f"{k}: {v:.0f}" if v >= 10 else f"{k}: {v:.2f}")
     md = f"## search ({robot}, {repeats} repeats, seed {seed})\n\n```\n" + "\n".join(lines) + "\n```\n"
     full = modes["full"]
     return {"trials": repeats, "success_rate": None, "lift_rate": None, "per_object": {},
-            "latency_ms": {"p50": full["median_ms"], "p90": None}, "modes": modes,
+            "latency_ms": {"p50": full["median_ms"], "p90": None}, "first_call_ms": first_ms, "modes": modes,
             "ik": {k: {"solves_per_s": r, "solved": ok} for k, (r, ok) in ik.items()}, "collisions": collisions,
             "markdown": md}

@@ -14,6 +14,7 @@ the surface must not count as inside it), and nothing more.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -59,7 +60,7 @@ class Candidate:
     def __post_init__(self) -> None:
         for a in (self.q_arm, self.q_hand, self.T_world_palm):
             a.setflags(write=False)
-        if not (np.isfinite(self.standoff) and self.standoff >= 0.0):
+        if not (math.isfinite(self.standoff) and self.standoff >= 0.0):
             raise ValueError(f"standoff must be a finite length >= 0 m, got {self.standoff}")
 
     @property
