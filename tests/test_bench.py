@@ -194,12 +194,25 @@ def test_options_are_validated() -> None:
 
 
 def test_latency_end_to_end(tmp_path: Path) -> None:
-    """Against `stairgrasp serve` in another process, through a router."""
-    result = run_suite(BenchOptions(suite="latency", trials=2, json=str(tmp_path / "latency.json")))
+    """Against `stairgrasp serve` in another process, through a router; the cold request apart from the warm
+    ones; then the search's scaling table and plot."""
+    result = run_suite(BenchOptions(suite="latency", trials=2, json=str(tmp_path / "latency.json"),
+                                    out_dir=str(tmp_path), params=(("repeats", 1),)))
     written = json.loads((tmp_path / "latency.json").read_text())
     for key in DESIGN_KEYS:
         assert key in written
-    assert result["latency_ms"].get("n", 0) + sum(result["failures"].values()) == 2
+    cold_done = result["cold_ms"] == result["cold_ms"]  # not nan: the first request was answered
+    assert result["latency_ms"].get("n", 0) + int(cold_done) + sum(result["failures"].values()) == 2
+    assert {"after_start", "after_1", "after_2"} <= set(result["memory_mib"])
+    assert "search" in result["stage_ms"] and {"cold", "warm"} <= set(result["stage_ms"]["search"])
+    scaling = result["scaling"]
+    assert [r["grasp_points"] for r in scaling["points"]] == [5, 10, 20, 40]
+    counts = [r["candidates"] for r in scaling["points"]]
+    assert counts == sorted(counts) and counts[0] > 0  # more grasp points, never fewer candidates
+    assert [r["cloud_points"] for r in scaling["cloud"]] == sorted(r["cloud_points"] for r in scaling["cloud"])
+    assert all(r["ms"] > 0 for r in scaling["points"] + scaling["cloud"])
+    assert (tmp_path / "latency_scaling.png").stat().st_size > 0
+    assert "| 40 |" in result["markdown"]
 
 
 MICRO = {  # the micro-benchmarks at their smallest: each runs, and says what it measured
