@@ -90,7 +90,8 @@ def _box_count(P: np.ndarray, j0: np.ndarray, j1: np.ndarray, shape: np.ndarray)
 
 
 @numba.njit(cache=True, nogil=True)
-def shape_verdicts(shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray,
+def shape_verdicts(shape_ids: np.ndarray, rows: np.ndarray, R_base: np.ndarray, t_base: np.ndarray,
+                   R_local: np.ndarray, t_local: np.ndarray,
                    centre: np.ndarray, core: np.ndarray, rounding: np.ndarray,
                    outer_c: np.ndarray, outer_r: np.ndarray, outer_at: np.ndarray,
                    inner_c: np.ndarray, inner_r: np.ndarray, inner_at: np.ndarray,
@@ -100,8 +101,9 @@ def shape_verdicts(shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray,
                    f_centre: np.ndarray, f_nearest: np.ndarray, f_min: np.ndarray, occ_lo: np.ndarray,
                    occ_hi: np.ndarray, cut_lo: np.ndarray, cut_hi: np.ndarray, f_complete: bool,
                    free_margin: float, hit_depth: float) -> np.ndarray:  # pragma: no cover (compiled)
-    """FREE / HIT / UNKNOWN (M,) int8 of shapes ``shape_ids`` (M,) at world rotations R (M, 3, 3) and
-    translations t (M, 3) (see the module docstring). Per shape g: local AABB ``centre[g]``, ``core[g]``,
+    """FREE / HIT / UNKNOWN (M,) int8 of shapes ``shape_ids`` (M,) placed at ``R_base[rows[m]] @ R_local``,
+    ``R_base[rows[m]] @ t_local + t_base[rows[m]]`` (world rotations (M, 3, 3) and translations (M, 3): a frame
+    (B, 3, 3), (B, 3) per row, the shape's placement (3, 3), (3,) in it; see the module docstring). Per shape g: local AABB ``centre[g]``, ``core[g]``,
     ``rounding[g]``; outer spheres ``outer_c/r[outer_at[g]:outer_at[g + 1]]``, inner spheres and interior samples
     likewise. The grid: ``occupied`` (nx, ny, nz), ``prefix`` (nx+1, ny+1, nz+1), first cell ``g_min`` (3,),
     cell size ``res`` [m], faces ``unknown`` (2, 3); its field (not empty): ``f_centre`` (field cells),
@@ -114,9 +116,15 @@ def shape_verdicts(shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray,
     j0 = np.empty(3, dtype=np.int64)
     j1 = np.empty(3, dtype=np.int64)
     inv_res = 1.0 / res
+    Rm = np.empty((3, 3))
+    tm = np.empty(3)
     for m in range(n):
         g = shape_ids[m]
-        Rm, tm = R[m], t[m]
+        Rb, tb = R_base[rows[m]], t_base[rows[m]]
+        for a in range(3):
+            for c in range(3):
+                Rm[a, c] = Rb[a, 0] * R_local[0, c] + Rb[a, 1] * R_local[1, c] + Rb[a, 2] * R_local[2, c]
+            tm[a] = Rb[a, 0] * t_local[0] + Rb[a, 1] * t_local[1] + Rb[a, 2] * t_local[2] + tb[a]
         # 1. the AABB against the prefix sums
         outside = False
         for a in range(3):

@@ -260,8 +260,20 @@ class ShapeTable:
         """``classify`` then ``refine`` on what it left UNKNOWN, in one compiled pass per shape
         (``grid_verdicts``) on an exact grid with a (non-empty) distance field; numpy otherwise."""
         shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        return self.verdicts_in(grid, shape_ids, np.arange(shape_ids.size), R, t, np.eye(3), np.zeros(3))
+
+    def verdicts_in(self, grid: VoxelGrid, shape_ids: np.ndarray, rows: np.ndarray, R_base: np.ndarray,
+                    t_base: np.ndarray, R_local: np.ndarray, t_local: np.ndarray) -> np.ndarray:
+        """``verdicts`` of shapes (M,) placed at ``R_base[rows] @ R_local``, ``R_base[rows] @ t_local +
+        t_base[rows]``: frames (B, 3, 3), (B, 3) of which ``rows`` (M,) picks one per shape, and one placement
+        (3, 3), (3,) in them (the search's palm poses and a hand geom's placement in the palm frame)."""
+        shape_ids = np.asarray(shape_ids, dtype=np.int64)
+        rows = np.asarray(rows, dtype=np.int64)
         field = grid.distance
         if field is None or field.empty or not grid.exact:
+            Rb = np.asarray(R_base)[rows]
+            R = (Rb.reshape(-1, 3) @ R_local).reshape(-1, 3, 3)
+            t = np.einsum("nij,j->ni", Rb, t_local) + np.asarray(t_base)[rows]
             verdict = self.classify(grid, shape_ids, R, t)
             m = np.flatnonzero(verdict == UNKNOWN)
             if m.size:
@@ -275,8 +287,10 @@ class ShapeTable:
             samples_at = np.cumsum([0] + [len(S) for S in self.samples]).astype(np.int64)
             self._packed = (*pack(self.spheres.outer), *pack(self.spheres.inner),
                             np.ascontiguousarray(np.vstack([S.reshape(-1, 3) for S in self.samples])), samples_at)
-        return shape_verdicts(shape_ids, np.ascontiguousarray(R, dtype=np.float64),
-                              np.ascontiguousarray(t, dtype=np.float64), self.centre, self.core, self.round,
+        return shape_verdicts(shape_ids, rows, np.ascontiguousarray(R_base, dtype=np.float64),
+                              np.ascontiguousarray(t_base, dtype=np.float64),
+                              np.ascontiguousarray(R_local, dtype=np.float64),
+                              np.ascontiguousarray(t_local, dtype=np.float64), self.centre, self.core, self.round,
                               *self._packed, grid.occupied, grid.prefix, np.asarray(grid.index_min, np.int64),
                               float(grid.resolution), grid.unknown_faces(), bool(grid.complete),
                               field.centre, field.nearest, np.asarray(field.index_min, np.int64),

@@ -42,7 +42,7 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
         return found
     start = np.zeros((n_rows, len(spreads)), dtype=np.int64) if start is None else np.asarray(start)
     stop = np.full((n_rows, len(spreads)), len(openings) - 1, dtype=np.int64) if stop is None else np.asarray(stop)
-    R_palm = T_world_palm[:, :3, :3]
+    R_palm = np.ascontiguousarray(T_world_palm[:, :3, :3])
     t_palm = T_world_palm[:, :3, 3] - standoff * T_world_palm[:, :3, 2]  # backed off along -out
     searching = start >= 0
     verdicts: dict[tuple, np.ndarray] = {}  # geom key -> (R,) FREE / HIT / UNKNOWN, -1 = not yet classified
@@ -56,11 +56,9 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
         if todo.size:
             if voxels is None:
                 v[todo] = UNKNOWN
-            else:
-                Rp = R_palm[todo]
-                R = (Rp.reshape(-1, 3) @ T_palm_geom[:3, :3]).reshape(-1, 3, 3)  # one (3n, 3) product
-                t = np.einsum("nij,j->ni", Rp, T_palm_geom[:3, 3]) + t_palm[todo]
-                v[todo] = shapes.verdicts(voxels, np.full(todo.size, j), R, t)
+            else:  # placed in the kernel: palm pose of the row x the geom's placement in the palm frame
+                v[todo] = shapes.verdicts_in(voxels, np.full(todo.size, j), todo, R_palm, t_palm,
+                                             T_palm_geom[:3, :3], T_palm_geom[:3, 3])
         return v
 
     def decide(rows: np.ndarray, geoms: list[tuple[int, tuple, np.ndarray]]) -> np.ndarray:
