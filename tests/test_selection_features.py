@@ -124,10 +124,10 @@ def test_fast_features_equal_the_straightforward_computation(seed: int) -> None:
     slow = _reference_features(cloud, T, GEOM, openings)
     assert slow[:, 0].min() > 20  # the regions are not empty: the comparison has something to compare
     index = CloudIndex(cloud)
-    # Results do not depend on the grouping, blocking and threads: one unit per block, tiny groups, one group.
+    # Results do not depend on the tests' origins (tiny groups, one group) or the threads.
     for config in (FeatureConfig(contact_normals=True),
-                   FeatureConfig(contact_normals=True, chunk=3, block_pairs=1, group_cell=0.01, workers=2),
-                   FeatureConfig(contact_normals=True, group_cell=1.0, block_pairs=1 << 22)):
+                   FeatureConfig(contact_normals=True, group_cell=0.01, workers=2),
+                   FeatureConfig(contact_normals=True, group_cell=1.0, workers=3)):
         fast = compute_features(index, T, GEOM, config, openings=openings)
         np.testing.assert_array_equal(fast[:, :3], slow[:, :3])
         np.testing.assert_allclose(fast, slow, rtol=1e-6, atol=1e-6)
@@ -188,7 +188,7 @@ def test_features_do_not_depend_on_the_world_frame_or_chunking() -> None:
     f_palm = compute_features(cloud_palm, T_palm, GEOM)
     T_world_frame = _pose(Rotation.from_rotvec([0.3, -1.2, 2.0]).as_matrix(), np.array([0.7, -0.2, 0.9]))
     cloud_world = cloud_palm @ T_world_frame[:3, :3].T + T_world_frame[:3, 3]
-    f_world = compute_features(cloud_world, T_world_frame @ T_palm, GEOM, FeatureConfig(chunk=2))
+    f_world = compute_features(cloud_world, T_world_frame @ T_palm, GEOM, FeatureConfig(workers=2))
     np.testing.assert_allclose(f_world, f_palm, atol=1e-8)
 
 

@@ -31,22 +31,26 @@ points met first along that direction are fitted with a plane (SVD) and the feat
 0 when fewer than 3 points). When the grasp sphere is not inside the region sphere, its count is taken over the
 whole grasp sphere but the contact normals see only its part inside the region.
 
-Implementation (``stairgrasp bench features``, 1000 candidates on a 25k-point SwissRanger frame: about 45 ms of CPU on
-the shared 2-core machine, 2.5x less than one KD-tree query per candidate):
+Implementation (compiled with numba; ``stairgrasp bench features``):
 
-* Candidates whose region centres share a ``group_cell`` grid cell form a group; the group's region spheres
-  (and grasp spheres) lie in one ball about its origin (the mean region centre), so the cloud is searched once
-  per group, in a sorted voxel grid (:class:`CloudIndex`), not once per candidate.
-* Every test of a (candidate, point) pair is the sign of a linear function of the point's ``[p, |p|^2, 1]``
-  (p relative to the group origin): the spheres ``r^2 - |p - c|^2 >= 0``, the half-spaces ``(p - c) . a - b``.
-  One matmul per block of groups evaluates the four functions (region, edge, height, grasp) for every pair,
-  and the thresholds are comparisons with scalars.
-* Counts are popcounts of ANDs of the tests' packed bits; the region and edge moments (count, sums, second
-  moments) are one matmul of the 0/1 masks with the points' ``[1, p, p_i p_j]``; their scatter matrices,
-  rotated into each palm frame, go through one batched 3x3 ``eigh``. All in float64: a float32 test would move
-  points within ~1e-8 m of a boundary across it.
-* A point exactly on a boundary (e.g. the grasp point itself, at height 0 on the palm axis) is counted on the
-  side its rounding (~1e-18 m) puts it, as in any floating-point implementation.
+* One pass per candidate over the cloud's sorted voxel grid (:class:`CloudIndex`): the (x, y) columns that the
+  region sphere's disc touches, each over the z range the sphere spans there; every point met is tested, the
+  region, edge, height and grasp counts and the region and edge moments (count, sums, second moments) are
+  accumulated, and the grasp points' palm-frame coordinates kept for the contact normals. The moments are rotated
+  into the palm frame and their scatter matrices (and the contact-normal planes) decomposed by a 3x3 Jacobi
+  eigensolver in the same pass (numpy's batched ``eigh`` costs about 10 us a 3x3 matrix, more than a candidate's
+  whole budget).
+* Every test of a (candidate, point) pair is the sign of a linear function ``w . [p, |p|^2, 1]`` of the point p
+  relative to an origin shared by the candidates whose region centres lie in one ``group_cell`` grid cell (their
+  mean region centre): the spheres ``r^2 - |p - c|^2 >= 0``, the half-spaces ``(p - c) . a - b``. It is evaluated
+  as one chain of fused multiply-adds in the order ``p_x, p_y, p_z, |p|^2, 1``, the arithmetic of the matrix
+  product the earlier (grouped numpy) implementation used, so a point on a boundary rounds to the same side.
+  This matters: every candidate's own grasp point lies on its palm axis, at height ``0 +- 1e-18..1e-15`` m, and
+  the region's centre count depends on its side. All in float64: a float32 test would move points within ~1e-8
+  m of a boundary across it.
+* A point exactly on a boundary is counted on the side its rounding puts it, as in any floating-point
+  implementation; so where a region or edge has exactly 3 points (a rank-2 scatter), its third singular value
+  is the square root of rounding noise and ``ideal_diff_u2`` is defined to about 1e-7 only.
 """
 
 from __future__ import annotations
@@ -55,8 +59,10 @@ import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
-from threadpoolctl import ThreadpoolController
+from numba import types
+from numba.extending import intrinsic
 
 from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 
@@ -97,11 +103,7 @@ CONTACT_NORMAL_NAMES: tuple[str, ...] = (
 )
 """Seed 000 section 5.3.4 contact-normal features, appended when ``FeatureConfig.contact_normals``."""
 
-_SECOND_I = np.array([0, 0, 0, 1, 1, 2])
-_SECOND_J = np.array([0, 1, 2, 1, 2, 2])
-_SYM = np.array([[4, 5, 6], [5, 7, 8], [6, 8, 9]])  # (3, 3) columns of p_i p_j in [1, p, p_i p_j]
-_FAR = 1e6  # |p|^2 [m^2] of a padding point: fails every sphere test
-_MARGIN = 1e-6  # [m] added to a group's search radius so rounding never drops a region point
+_MARGIN = 1e-6  # [m] added to the radius of the points a candidate tests, so rounding never drops one
 
 
 @dataclass(frozen=True)
@@ -117,12 +119,11 @@ class FeatureConfig:
         contact_points: points per contact-normal plane (seed 000 section 6.2: "around 10").
         degenerate_tol: ``s1 - s3`` at or below this [m] means no dominant direction.
         rotation_tol: how far ``R^T R`` of a palm pose may be from identity.
-        chunk: at most this many candidates share one block of padded arrays.
-        block_pairs: about this many padded (candidate, point) pairs per block (keeps the temporaries in cache).
-        group_cell: candidates whose region centres share a grid cell of this size [m] share one neighbourhood
-            search (larger: fewer searches, more pairs per candidate).
-        workers: threads over the blocks (numpy and BLAS release the GIL); 1 on a busy or 2-core machine.
-        chunk, block_pairs, group_cell and workers trade memory and time only; results do not depend on them.
+        group_cell: candidates whose region centres share a grid cell of this size [m] evaluate their tests about
+            one origin (the cell's mean region centre); it fixes how a point on a boundary rounds (module
+            docstring), as the earlier grouped implementation did, and is kept at its value for that reason.
+        workers: threads over the candidates (the compiled pass releases the GIL); 1 on a busy or 2-core machine.
+            Results do not depend on it.
     """
 
     contact_normals: bool = False
@@ -131,8 +132,6 @@ class FeatureConfig:
     contact_points: int = 10
     degenerate_tol: float = 1e-9
     rotation_tol: float = 1e-6
-    chunk: int = 16
-    block_pairs: int = 1 << 14
     group_cell: float = 0.08
     workers: int = 1
 
@@ -141,9 +140,8 @@ class FeatureConfig:
             raise SelectionError(f"contact_points must be >= 3 to fit a plane, got {self.contact_points}")
         if not (self.degenerate_tol >= 0.0 and self.rotation_tol > 0.0):
             raise SelectionError("degenerate_tol must be >= 0 and rotation_tol > 0")
-        if self.chunk < 1 or self.block_pairs < 1 or self.workers < 1:
-            raise SelectionError(f"chunk, block_pairs and workers must be >= 1, got {self.chunk}, "
-                                 f"{self.block_pairs}, {self.workers}")
+        if self.workers < 1:
+            raise SelectionError(f"workers must be >= 1, got {self.workers}")
         if not (np.isfinite(self.aperture_open) and self.aperture_open > 0.0):
             raise SelectionError(f"aperture_open must be a positive length in m, got {self.aperture_open}")
         if not (np.isfinite(self.group_cell) and self.group_cell > 0.0):
@@ -228,6 +226,22 @@ class CloudIndex:
         """(N,) the grid's order of the points."""
         return self._order
 
+    @functools.cached_property
+    def column_starts(self) -> np.ndarray:
+        """(nx * ny + 1,) the position in grid order of each (x, y) column's first point (column ``i * ny + j``
+        holds positions ``column_starts[c]:column_starts[c + 1]``, sorted by z voxel); empty when the grid has
+        more than 2^22 columns (a far-flung cloud: then the columns are found by binary search)."""
+        nx, ny, nz = (int(d) for d in self._dims)
+        if nx * ny > 1 << 22:
+            return np.zeros(0, dtype=np.int64)
+        return np.searchsorted(self._keys, np.arange(nx * ny + 1, dtype=np.int64) * nz).astype(np.int64)
+
+    @property
+    def grid(self) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        """The grid as the compiled passes read it: its origin (3,) [m], cell [m], dims (3,) and the sorted
+        voxel keys (N,)."""
+        return self._origin, self.cell, self._dims, self._keys
+
     def balls(self, centres: np.ndarray, radii: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Points within ``radii`` [m] of each of Q centres (Q, 3), as positions in the grid's order.
 
@@ -296,58 +310,6 @@ def _check_poses(T_world_palm: np.ndarray, tol: float) -> np.ndarray:
     return T
 
 
-def _evenness(part: np.ndarray, whole: np.ndarray) -> np.ndarray:
-    """``|1/2 - part / whole|``, 0.5 (worst) where there is nothing to count."""
-    out = np.full(part.shape, 0.5)
-    ok = whole > 0
-    out[ok] = np.abs(0.5 - part[ok] / whole[ok])
-    return out
-
-
-def _plane_features(n: np.ndarray, s: np.ndarray, second: np.ndarray, tol: float) -> np.ndarray:
-    """Seed 001 section 3.2 metrics from palm-frame moments: counts n (m,), sums s (m, 3), second moments
-    (m, 3, 3). Returns (m, 6): similarity ``|u_i . h|`` for i = 1..3, then the squared difference from ideal."""
-    scatter = second - s[:, :, None] * s[:, None, :] / np.maximum(n, 1.0)[:, None, None]
-    eigval, eigvec = np.linalg.eigh(scatter)  # ascending
-    sv = np.sqrt(np.clip(eigval[:, ::-1], 0.0, None))  # (m, 3) singular values, descending
-    similarity = np.abs(eigvec[:, 0, ::-1])  # |u_i . h|, h = palm x
-    spread = sv[:, 0] - sv[:, 2]
-    ok = (n >= 3) & (spread > tol)
-    ideal = (sv[:, :1] - sv) / np.where(ok, spread, 1.0)[:, None]
-    diff = (ideal - similarity) ** 2
-    return np.concatenate([np.where(ok[:, None], similarity, 0.0), np.where(ok[:, None], diff, 1.0)], axis=1)
-
-
-def _contact_normals(L: np.ndarray, in_grasp: np.ndarray, k: int, tol: float) -> np.ndarray:
-    """Seed 000 section 5.3.4: ``|n . d|`` for d = +x, -x, +z over the first ``k`` grasp points along d.
-
-    ``L`` (m, W, 3) padded palm-frame points, ``in_grasp`` (m, W) which of them are grasp-sphere points.
-    """
-    m, width = in_grasp.shape
-    k = min(k, width)
-    out = np.zeros((m, 3))
-    rows = np.arange(m)[:, None]
-    for col, (axis, sign) in enumerate(((0, 1.0), (0, -1.0), (2, 1.0))):
-        along = np.where(in_grasp, sign * L[..., axis], np.inf)
-        pick = np.argpartition(along, k - 1, axis=1)[:, :k] if k < width else np.broadcast_to(
-            np.arange(width), (m, width))
-        w = in_grasp[rows, pick]
-        P = L[rows, pick] * w[..., None]
-        n = w.sum(axis=1).astype(float)
-        mean = P.sum(axis=1) / np.maximum(n, 1.0)[:, None]
-        Dc = (P - mean[:, None, :]) * w[..., None]
-        eigval, eigvec = np.linalg.eigh(np.matmul(Dc.transpose(0, 2, 1), Dc))
-        ok = (n >= 3) & (eigval[:, 1] > tol**2)
-        out[:, col] = np.where(ok, np.abs(eigvec[:, axis, 0]), 0.0)
-    return out
-
-
-@functools.cache
-def _blas_controller() -> ThreadpoolController:
-    """The process's BLAS thread pools, found once (about 1 ms)."""
-    return ThreadpoolController()
-
-
 def _cell_labels(centres: np.ndarray, cell: float) -> np.ndarray:
     """(M,) ids 0..G-1 of the ``cell``-sized grid cells that hold each of M points (M, 3)."""
     ijk = np.floor(centres / cell)
@@ -406,27 +368,8 @@ def compute_features(
         grasp_centres=t + grasp.extension * R[:, :, 2],
         edge_limit=tip - region.extension,
     )
-    hood = _Neighbourhoods.search(index, cand, _cell_labels(cand.centres, config.group_cell), hand_geom)
-    moments = np.empty((m, 2, 10))  # region, edge: [n, sum p, sum p_i p_j] about the group origin, world axes
-    counts = np.empty((m, 7))  # region points above the centre / the hand / below the hand; edge ditto; grasp
-    contact = np.empty((m, 3)) if config.contact_normals else None
-    tests = _tests(cand, hood.origins[hood.labels], hand_geom)
-
-    def run(blocks: list[tuple[np.ndarray, np.ndarray]]) -> None:
-        work = _Workspace()
-        for groups, rows in blocks:
-            _block_moments(groups, rows, hood, tests, cand, hand_geom, config, moments, counts, contact, work)
-
-    blocks = _blocks(hood, config, m)
-    workers = min(config.workers, len(blocks))
-    # Many small matmuls and 3x3 eigh: BLAS threads only add synchronisation (10x slower on a busy machine).
-    with _blas_controller().limit(limits=1, user_api="blas"):
-        if workers == 1:
-            run(blocks)
-        else:  # the blocks write disjoint rows; numpy and BLAS release the GIL
-            with ThreadPoolExecutor(workers) as pool:
-                list(pool.map(run, [blocks[i::workers] for i in range(workers)]))
-        features = _features(moments, counts, contact, R, config.degenerate_tol)
+    features = np.zeros((m, len(FEATURE_NAMES) + (len(CONTACT_NORMAL_NAMES) if config.contact_normals else 0)))
+    _local_features(index, cand, _group_origins(cand.centres, config.group_cell), hand_geom, config, features)
     if not config.object_features:
         return features
     if labels is not None and np.asarray(labels).shape != (len(index),):
@@ -435,33 +378,6 @@ def compute_features(
     obj = object_features(index.points, labels, T, openings if openings is not None else np.zeros(m),
                           grasp.extension, region.radius, config.aperture_open, config.degenerate_tol)
     return np.concatenate([features, obj], axis=1)
-
-
-def _features(moments: np.ndarray, counts: np.ndarray, contact: np.ndarray | None, R: np.ndarray,
-              tol: float) -> np.ndarray:
-    """The (M, F) features from the region and edge moments (M, 2, 10), the counts (M, 7), the contact normals
-    (M, 3) or None, and the palm axes R (M, 3, 3)."""
-    n_region, n_edge = moments[:, 0, 0], moments[:, 1, 0]
-    features = [
-        np.stack([
-            n_region,
-            counts[:, 6],
-            n_edge,
-            _evenness(counts[:, 0], n_region),
-            _evenness(counts[:, 1], counts[:, 1] + counts[:, 2]),
-            _evenness(counts[:, 3], n_edge),
-            _evenness(counts[:, 4], counts[:, 4] + counts[:, 5]),
-        ], axis=1),
-    ]
-    Rt = R.transpose(0, 2, 1)
-    for which in (0, 1):
-        mom = moments[:, which]
-        s_palm = np.einsum("mji,mj->mi", R, mom[:, 1:4])
-        second_palm = np.matmul(np.matmul(Rt, mom[:, _SYM]), R)
-        features.append(_plane_features(mom[:, 0], s_palm, second_palm, tol))
-    if contact is not None:
-        features.append(contact)
-    return np.concatenate(features, axis=1)
 
 
 @dataclass(frozen=True)
@@ -475,196 +391,423 @@ class _Candidates:
     edge_limit: np.ndarray
 
 
-@dataclass(frozen=True)
-class _Neighbourhoods:
-    """The cloud about each of G groups of candidates, flat: group g owns columns ``first[g]:first[g] + width[g]``
-    of ``X`` (rows of ``mono``), its ``lens[g]`` points then padding points that fail every test, ``width[g]``
-    a whole number of 64-bit words; the last column is one more padding point.
-
-    Attributes:
-        origins: (G, 3) group origins in world [m] (the mean region centre of the group's candidates).
-        labels: (M,) the group of each candidate.  members: per group, its candidate rows.
-        lens, width, first: (G,) neighbourhood sizes, padded sizes and offsets.
-        X: (5, K + 1) ``[p, |p|^2, 1]`` of each point p [m] relative to its group origin.
-        monoT: (10, K + 1) ``[1, p, p_i p_j]`` (i <= j) of the same points (zeros for padding).
-    """
-
-    origins: np.ndarray
-    labels: np.ndarray
-    members: list[np.ndarray]
-    lens: np.ndarray
-    width: np.ndarray
-    first: np.ndarray
-    X: np.ndarray
-    monoT: np.ndarray
-
-    @classmethod
-    def search(cls, index: CloudIndex, cand: _Candidates, labels: np.ndarray,
-               hand_geom: HandGeometry) -> "_Neighbourhoods":
-        """One ball per group (labels (M,) in 0..G-1) that holds its candidates' region (and grasp) spheres."""
-        region, grasp = hand_geom.region_sphere, hand_geom.grasp_sphere
-        by_group = np.argsort(labels, kind="stable")
-        n_group = np.bincount(labels)
-        starts = np.cumsum(n_group) - n_group
-        origins = np.add.reduceat(cand.centres[by_group], starts) / n_group[:, None]  # (G, 3)
-        reach = np.linalg.norm(cand.centres - origins[labels], axis=1) + region.radius
-        if not hand_geom.grasp_inside_region:
-            reach = np.maximum(reach, np.linalg.norm(cand.grasp_centres - origins[labels], axis=1) + grasp.radius)
-        radii = np.maximum.reduceat(reach[by_group], starts) + _MARGIN
-        pos, lens = index.balls(origins, radii)
-        width = _padded_width(lens)
-        first = np.cumsum(width) - width
-        total = int(width.sum())
-        # Column c of the padded layout holds point `slot` of group `group`, or padding past the group's points.
-        group = np.repeat(np.arange(len(lens) + 1), np.append(width, 1))
-        slot = np.arange(total + 1) - np.append(first, total)[group]
-        real = slot < np.append(lens, 0)[group]
-        src = np.where(real, np.append(np.cumsum(lens) - lens, 0)[group] + slot, 0)
-        point = np.take(np.append(pos, 0), src)
-        xyz = index.sorted_xyz if len(index) else np.zeros((3, 1))
-        X = np.empty((5, total + 1))
-        o = np.append(origins, np.zeros((1, 3)), axis=0)
-        for axis in range(3):
-            np.subtract(np.take(xyz[axis], point), np.take(o[:, axis], group), out=X[axis])
-        X[:3] *= real
-        np.einsum("ik,ik->k", X[:3], X[:3], out=X[3])
-        X[3, ~real] = _FAR
-        X[4] = 1.0
-        monoT = np.empty((10, total + 1))
-        monoT[0] = real
-        monoT[1:4] = X[:3]
-        for row, (i, j) in enumerate(zip(_SECOND_I, _SECOND_J), start=4):
-            np.multiply(X[i], X[j], out=monoT[row])
-        return cls(origins=origins, labels=labels, members=np.split(by_group, starts[1:]), lens=lens,
-                   width=width, first=first, X=X, monoT=monoT)
-
-
-def _blocks(hood: _Neighbourhoods, config: FeatureConfig, m: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Units (a group and at most ``chunk`` of its candidates) packed into blocks of similar neighbourhood size
-    and height, each at most ``block_pairs`` padded (candidate, point) pairs (or one unit) with at most 25 %
-    padding. A block is its units' groups (b,) and candidate rows (b, height), padded with ``m``."""
-    units = [(int(g), rows[i:i + config.chunk]) for g in np.argsort(hood.lens, kind="stable")
-             for rows in (hood.members[g],) for i in range(0, len(rows), config.chunk)]
-    packed: list[list[tuple[int, np.ndarray]]] = []
-    block: list[tuple[int, np.ndarray]] = []
-    width = height = used = 0
-    for g, rows in units:
-        k = int(hood.width[g])
-        w, h, u = max(width, k), max(height, len(rows)), used + k * len(rows)
-        padded = (len(block) + 1) * w * h
-        if block and (padded > config.block_pairs or padded > 1.25 * u):
-            packed.append(block)
-            block, w, h, u = [], k, len(rows), k * len(rows)
-        block.append((g, rows))
-        width, height, used = w, h, u
-    packed.append(block)
-    blocks = []
-    for block in packed:
-        rows = np.full((len(block), max(len(r) for _, r in block)), m, dtype=np.intp)
-        for u, (_, r) in enumerate(block):
-            rows[u, :len(r)] = r
-        blocks.append((np.array([g for g, _ in block]), rows))
-    return blocks
+def _group_origins(centres: np.ndarray, cell: float) -> np.ndarray:
+    """(M, 3) per candidate the mean region centre [m] of the candidates whose region centres (M, 3) share its
+    ``cell``-sized grid cell: the origin its tests are evaluated about."""
+    labels = _cell_labels(centres, cell)
+    by_group = np.argsort(labels, kind="stable")
+    n_group = np.bincount(labels)
+    starts = np.cumsum(n_group) - n_group
+    origins = np.add.reduceat(centres[by_group], starts) / n_group[:, None]  # (G, 3)
+    return origins[labels]
 
 
 def _tests(cand: _Candidates, origins: np.ndarray, hand_geom: HandGeometry) -> np.ndarray:
-    """(M + 1, 4, 5): per candidate, four linear functions of a point's ``[p, |p|^2, 1]`` (p relative to the
-    candidate's group origin, (M, 3) ``origins``) whose signs are its tests: region ``r^2 - |p - c|^2 >= 0``, edge
-    ``(p - c) . z - edge_limit < 0``, height ``(p - c) . y`` (against 0 and +-hand_half_height), grasp like region.
-    Row M is a padding candidate that has no region and no grasp point."""
+    """(M, 4, 5): per candidate, four linear functions of a point's ``[p, |p|^2, 1]`` (p relative to the
+    candidate's origin, (M, 3) ``origins``) whose signs are its tests: region ``r^2 - |p - c|^2 >= 0``, edge
+    ``(p - c) . z - edge_limit < 0``, height ``(p - c) . y`` (against 0 and +-hand_half_height), grasp like
+    region."""
     m = len(origins)
     c, gc = cand.centres - origins, cand.grasp_centres - origins
     y_axis, z_axis = cand.R[:, :, 1], cand.R[:, :, 2]
-    W = np.zeros((m + 1, 4, 5))
-    W[:m, 0, :3] = 2.0 * c
-    W[:m, 0, 3] = -1.0
-    W[:m, 0, 4] = hand_geom.region_sphere.radius**2 - np.einsum("mi,mi->m", c, c)
-    W[:m, 1, :3] = z_axis
-    W[:m, 1, 4] = -np.einsum("mi,mi->m", c, z_axis) - cand.edge_limit
-    W[:m, 2, :3] = y_axis
-    W[:m, 2, 4] = -np.einsum("mi,mi->m", c, y_axis)
-    W[:m, 3, :3] = 2.0 * gc
-    W[:m, 3, 3] = -1.0
-    W[:m, 3, 4] = hand_geom.grasp_sphere.radius**2 - np.einsum("mi,mi->m", gc, gc)
-    W[m, (0, 3), 4] = -1.0
+    W = np.zeros((m, 4, 5))
+    W[:, 0, :3] = 2.0 * c
+    W[:, 0, 3] = -1.0
+    W[:, 0, 4] = hand_geom.region_sphere.radius**2 - np.einsum("mi,mi->m", c, c)
+    W[:, 1, :3] = z_axis
+    W[:, 1, 4] = -np.einsum("mi,mi->m", c, z_axis) - cand.edge_limit
+    W[:, 2, :3] = y_axis
+    W[:, 2, 4] = -np.einsum("mi,mi->m", c, y_axis)
+    W[:, 3, :3] = 2.0 * gc
+    W[:, 3, 3] = -1.0
+    W[:, 3, 4] = hand_geom.grasp_sphere.radius**2 - np.einsum("mi,mi->m", gc, gc)
     return W
 
 
-class _Workspace:
-    """Scratch arrays reused by the blocks of one call (fresh multi-MB arrays per block cost page faults)."""
+def _local_features(index: CloudIndex, cand: _Candidates, origins: np.ndarray, hand_geom: HandGeometry,
+                    config: FeatureConfig, out: np.ndarray) -> None:
+    """Columns 0-18 (and 19-21 with contact normals) of ``out`` (M, 19 or 22) by the compiled pass, over
+    ``config.workers`` threads."""
+    m = len(out)
+    region, grasp = hand_geom.region_sphere, hand_geom.grasp_sphere
+    # the ball every tested point lies in: the region sphere (and the grasp sphere), with a margin for rounding
+    reach = region.radius if hand_geom.grasp_inside_region else max(
+        region.radius, abs(grasp.extension - region.extension) + grasp.radius)
+    grid_origin, cell, dims, keys = index.grid
+    xyz = index.sorted_xyz
+    W = _tests(cand, origins, hand_geom)
+    R = np.ascontiguousarray(cand.R)
+    centres = np.ascontiguousarray(cand.centres)
+    origins = np.ascontiguousarray(origins)
+    args = (xyz[0], xyz[1], xyz[2], keys, index.column_starts, np.asarray(grid_origin, np.float64), float(cell),
+            np.asarray(dims, np.int64), float(reach + _MARGIN), float(hand_geom.hand_half_height),
+            bool(hand_geom.grasp_inside_region), int(config.contact_points), float(config.degenerate_tol))
 
-    def __init__(self) -> None:
-        self._buffers: dict[str, np.ndarray] = {}
+    def run(lo: int, hi: int) -> None:
+        _local_pass(*args, centres[lo:hi], origins[lo:hi], W[lo:hi], R[lo:hi], out[lo:hi])
 
-    def get(self, name: str, shape: tuple[int, ...], dtype: type = np.float64) -> np.ndarray:
-        """An uninitialised C-contiguous array of ``shape`` backed by the buffer ``name``."""
-        size = int(np.prod(shape))
-        buf = self._buffers.get(name)
-        if buf is None or buf.size < size or buf.dtype != dtype:
-            buf = self._buffers[name] = np.empty(max(size, 1), dtype=dtype)
-        return buf[:size].reshape(shape)
-
-
-def _padded_width(k: np.ndarray) -> np.ndarray:
-    """Neighbourhood sizes padded to multiples of 64 (whole 64-bit words of packed flags), at least 64."""
-    return np.maximum(64, -(-k // 64) * 64)
+    workers = min(config.workers, m)
+    if workers == 1:
+        run(0, m)
+        return
+    bounds = np.linspace(0, m, workers + 1).astype(int)
+    with ThreadPoolExecutor(workers) as pool:  # the rows are disjoint; the pass releases the GIL
+        list(pool.map(run, bounds[:-1], bounds[1:]))
 
 
-def _block_moments(groups: np.ndarray, rows: np.ndarray, hood: _Neighbourhoods, tests: np.ndarray,
-                   cand: _Candidates, hand_geom: HandGeometry, config: FeatureConfig, moments: np.ndarray,
-                   counts: np.ndarray, contact: np.ndarray | None, work: _Workspace) -> None:
-    """Region and edge moments, the counts and (optionally) the contact normals of one block: units' groups (b,)
-    and candidate rows (b, height) padded with M, written into the candidates' rows of ``moments`` (M, 2, 10),
-    ``counts`` (M, 7) and ``contact`` (M, 3)."""
-    b, height = rows.shape
-    width = int(hood.width[groups].max())
-    hh = hand_geom.hand_half_height
-    real = rows < len(tests) - 1
-    sel = rows[real]
+# ---- the compiled pass -------------------------------------------------------------------------------------
 
-    if b == 1:  # one group: its columns as they are
-        first = int(hood.first[groups[0]])
-        X = hood.X[None, :, first:first + width]
-        mono = hood.monoT[:, first:first + width].T[None]  # (1, width, 10), a view
-    else:
-        slots = np.arange(width)
-        point_cols = np.where(slots < hood.width[groups][:, None], hood.first[groups][:, None] + slots,
-                              hood.X.shape[1] - 1)  # (b, width), padding -> the padding point
-        X = np.take(hood.X, point_cols, axis=1).transpose(1, 0, 2)  # (b, 5, width)
-        mono = np.take(hood.monoT, point_cols, axis=1).transpose(1, 2, 0)  # (b, width, 10)
-    W = np.take(tests, rows, axis=0).transpose(0, 2, 1, 3).reshape(b, 4 * height, 5)
-    V = np.matmul(W, X, out=work.get("V", (b, 4 * height, width))).reshape(b, 4, height, width)
 
-    in_region = np.greater_equal(V[:, 0], 0.0, out=work.get("in_region", (b, height, width), np.bool_))
-    in_edge = np.less(V[:, 1], 0.0, out=work.get("in_edge", (b, height, width), np.bool_))
-    in_edge &= in_region
-    # Counts: popcounts of ANDs of the tests' packed bits.
-    tmp = work.get("tmp", (b, height, width), np.bool_)
-    bits = [np.packbits(in_region, axis=-1), np.packbits(in_edge, axis=-1)]
-    for op, column, level in ((np.greater, 2, 0.0), (np.greater, 2, hh), (np.less, 2, -hh),
-                              (np.greater_equal, 3, 0.0)):
-        bits.append(np.packbits(op(V[:, column], level, out=tmp), axis=-1))
-    region_bits, edge_bits, centre_bits, above_bits, below_bits, grasp_bits = bits
-    flags = np.empty((7,) + region_bits.shape, dtype=np.uint8)
-    for i, side in enumerate((centre_bits, above_bits, below_bits)):
-        np.bitwise_and(side, region_bits, out=flags[i])
-        np.bitwise_and(side, edge_bits, out=flags[3 + i])
-    if hand_geom.grasp_inside_region:  # grasp points are region points (rounding on a shared boundary)
-        np.bitwise_and(grasp_bits, region_bits, out=flags[6])
-    else:
-        flags[6] = grasp_bits
-    counts[sel] = np.bitwise_count(flags.view(np.uint64)).sum(axis=-1, dtype=np.int64)[:, real].T
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover (compiled)
+    """``a * b + c`` rounded once (the hardware fused multiply-add)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
 
-    # One matmul of the 0/1 masks with the points' [1, p, p_i p_j] gives every moment.
-    masks = work.get("masks", (b, 2, height, width))
-    masks[:, 0] = in_region
-    masks[:, 1] = in_edge
-    mom = np.matmul(masks.reshape(b, 2 * height, width), mono).reshape(b, 2, height, 10)
-    moments[sel] = mom.transpose(0, 2, 1, 3)[real]
-    if contact is not None:
-        unit_of = np.nonzero(real)[0]
-        c = 0.5 * tests[sel, 0, :3]  # region centres relative to the group origin
-        P = X[unit_of, :3, :].transpose(0, 2, 1) - c[:, None, :]  # (m, width, 3) about the region centre
-        L = np.matmul(P, cand.R[sel])  # palm frame
-        in_grasp = (V[:, 3] >= 0.0) & in_region
-        contact[sel] = _contact_normals(L, in_grasp[real], config.contact_points, config.degenerate_tol)
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True)
+def _eigh3(A: np.ndarray, w: np.ndarray, V: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """Eigenvalues w (3,) ascending and eigenvectors (the columns of V (3, 3)) of the symmetric 3x3 ``A``
+    (overwritten), as ``np.linalg.eigh`` returns them, by cyclic Jacobi rotations (Numerical Recipes, 3rd ed.,
+    section 11.1: each rotation zeroes one off-diagonal element; an element negligible against both its diagonal
+    elements is set to 0; done when all three are 0)."""
+    for i in range(3):
+        for j in range(3):
+            V[i, j] = 1.0 if i == j else 0.0
+    for sweep in range(50):
+        if A[0, 1] == 0.0 and A[0, 2] == 0.0 and A[1, 2] == 0.0:
+            break
+        for pair in range(3):
+            p = 0 if pair < 2 else 1
+            q = 1 if pair == 0 else 2
+            r = 3 - p - q
+            apq = A[p, q]
+            if apq == 0.0:
+                continue
+            app, aqq = A[p, p], A[q, q]
+            g = 100.0 * abs(apq)
+            if abs(app) + g == abs(app) and abs(aqq) + g == abs(aqq):
+                A[p, q] = A[q, p] = 0.0
+                continue
+            h = aqq - app
+            if abs(h) + g == abs(h):
+                t = apq / h
+            else:
+                theta = 0.5 * h / apq
+                t = 1.0 / (abs(theta) + np.sqrt(1.0 + theta * theta))
+                if theta < 0.0:
+                    t = -t
+            c = 1.0 / np.sqrt(1.0 + t * t)
+            s = t * c
+            tau = s / (1.0 + c)
+            A[p, p] = app - t * apq
+            A[q, q] = aqq + t * apq
+            A[p, q] = A[q, p] = 0.0
+            arp, arq = A[r, p], A[r, q]
+            A[r, p] = A[p, r] = arp - s * (arq + tau * arp)
+            A[r, q] = A[q, r] = arq + s * (arp - tau * arq)
+            for k in range(3):
+                vkp, vkq = V[k, p], V[k, q]
+                V[k, p] = vkp - s * (vkq + tau * vkp)
+                V[k, q] = vkq + s * (vkp - tau * vkq)
+    for i in range(3):
+        w[i] = A[i, i]
+    for i in range(2):  # selection sort of three, the columns of V with them
+        j = i
+        for k in range(i + 1, 3):
+            if w[k] < w[j]:
+                j = k
+        if j != i:
+            w[i], w[j] = w[j], w[i]
+            for k in range(3):
+                V[k, i], V[k, j] = V[k, j], V[k, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _plane_row(mom: np.ndarray, R: np.ndarray, tol: float, A: np.ndarray, w: np.ndarray, V: np.ndarray,
+               out: np.ndarray, col: int) -> None:  # pragma: no cover (compiled)
+    """Seed 001 section 3.2 metrics into ``out[col:col + 6]`` from one region's moments ``mom`` (10,) =
+    ``[n, sum p, sum p_i p_j (i <= j)]`` in world axes and the palm axes R (3, 3): similarity ``|u_i . h|`` for
+    i = 1..3, then the squared difference from ideal (0 and 1 without 3 points or a dominant direction)."""
+    n = mom[0]
+    S = np.empty((3, 3))
+    S[0, 0], S[0, 1], S[0, 2] = mom[4], mom[5], mom[6]
+    S[1, 0], S[1, 1], S[1, 2] = mom[5], mom[7], mom[8]
+    S[2, 0], S[2, 1], S[2, 2] = mom[6], mom[8], mom[9]
+    s = np.empty(3)
+    for i in range(3):  # palm-frame sums R^T s
+        s[i] = R[0, i] * mom[1] + R[1, i] * mom[2] + R[2, i] * mom[3]
+    inv_n = 1.0 / max(n, 1.0)
+    for i in range(3):  # palm-frame second moments R^T S R about the origin, less s s^T / n: the scatter
+        for j in range(i, 3):
+            acc = 0.0
+            for a in range(3):
+                acc += R[a, i] * (S[a, 0] * R[0, j] + S[a, 1] * R[1, j] + S[a, 2] * R[2, j])
+            A[i, j] = A[j, i] = acc - s[i] * s[j] * inv_n
+    _eigh3(A, w, V)
+    sv0 = np.sqrt(max(w[2], 0.0))
+    sv2 = np.sqrt(max(w[0], 0.0))
+    spread = sv0 - sv2
+    if n < 3 or not spread > tol:
+        for i in range(3):
+            out[col + i] = 0.0
+            out[col + 3 + i] = 1.0
+        return
+    for i in range(3):  # descending: u_1 is the last column
+        sim = abs(V[0, 2 - i])
+        ideal = (sv0 - np.sqrt(max(w[2 - i], 0.0))) / spread
+        out[col + i] = sim
+        out[col + 3 + i] = (ideal - sim) ** 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_along(L: np.ndarray, g: int, k: int, best: np.ndarray, rows: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """Per direction d = +x, -x, +z (palm frame), the rows of the (at most) ``k`` of the ``g`` points ``L[:g]``
+    smallest along d into ``rows[d, :k]`` (-1 past the end), their values into ``best[d, :k]``, ascending.
+
+    A bounded insertion in one pass (``np.partition`` compiled by numba is 2-3x slower on ~100 points, and numba
+    has no ``argpartition``); among equal values the first rows win, where ``argpartition`` picks any of them
+    (such ties are duplicate points: the same plane).
+    """
+    best[:, :k] = np.inf
+    rows[:, :k] = -1
+    for j in range(g):
+        for d in range(3):
+            v = L[j, 0] if d == 0 else (-L[j, 0] if d == 1 else L[j, 2])
+            if not v < best[d, k - 1]:
+                continue
+            i = k - 1
+            while i > 0 and best[d, i - 1] > v:
+                best[d, i] = best[d, i - 1]
+                rows[d, i] = rows[d, i - 1]
+                i -= 1
+            best[d, i] = v
+            rows[d, i] = j
+
+
+@numba.njit(cache=True, nogil=True)
+def _contact_normal(L: np.ndarray, rows: np.ndarray, axis: int, tol: float, A: np.ndarray, w: np.ndarray,
+                    V: np.ndarray) -> float:  # pragma: no cover (compiled)
+    """Seed 000 section 5.3.4: ``|n . d|`` (d along the palm ``axis``) of the plane through the points
+    ``L[rows]`` (rows (k,), -1 = none; palm frame); 0 with fewer than 3 points or no plane."""
+    n = 0
+    mx = my = mz = 0.0
+    for r in rows:
+        if r >= 0:
+            n += 1
+            mx += L[r, 0]
+            my += L[r, 1]
+            mz += L[r, 2]
+    if n < 3:
+        return 0.0
+    mx, my, mz = mx / n, my / n, mz / n
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    for r in rows:
+        if r >= 0:
+            dx, dy, dz = L[r, 0] - mx, L[r, 1] - my, L[r, 2] - mz
+            a00 += dx * dx
+            a01 += dx * dy
+            a02 += dx * dz
+            a11 += dy * dy
+            a12 += dy * dz
+            a22 += dz * dz
+    A[0, 0], A[0, 1], A[0, 2] = a00, a01, a02
+    A[1, 0], A[1, 1], A[1, 2] = a01, a11, a12
+    A[2, 0], A[2, 1], A[2, 2] = a02, a12, a22
+    _eigh3(A, w, V)
+    if not w[1] > tol * tol:
+        return 0.0
+    return abs(V[axis, 0])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_of(v: float, cell: float, top: int) -> int:  # pragma: no cover (compiled)
+    """``floor(v / cell)`` clipped to [-1, top + 1] (no integer overflow for far points)."""
+    f = np.floor(v / cell)
+    if f < -1.0:
+        return -1
+    if f > top + 1.0:
+        return top + 1
+    return int(f)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _evenness(part: float, whole: float) -> float:  # pragma: no cover (compiled)
+    """``|1/2 - part / whole|``, 0.5 (worst) where there is nothing to count."""
+    return abs(0.5 - part / whole) if whole > 0.0 else 0.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _gather(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, keys: np.ndarray, column_starts: np.ndarray,
+            grid_origin: np.ndarray, cell: float, dims: np.ndarray, reach: float, centre: np.ndarray,
+            origin: np.ndarray, px: np.ndarray, py: np.ndarray, pz: np.ndarray) -> int:  # pragma: no cover (compiled)
+    """The points of the grid's (x, y) columns that the ball (``centre`` (3,), ``reach``) touches, each column
+    over the z range the ball spans there (a superset of the ball), relative to ``origin`` (3,), into
+    ``px, py, pz``; returns their number."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    dense = column_starts.shape[0] > 0
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    rx, ry, rz = centre[0] - grid_origin[0], centre[1] - grid_origin[1], centre[2] - grid_origin[2]
+    reach2 = reach * reach
+    n = 0
+    for i in range(max(_cell_of(rx - reach, cell, nx), 0), min(_cell_of(rx + reach, cell, nx), nx - 1) + 1):
+        gap_x = max(max(i * cell - rx, rx - (i + 1) * cell), 0.0)
+        for j in range(max(_cell_of(ry - reach, cell, ny), 0), min(_cell_of(ry + reach, cell, ny), ny - 1) + 1):
+            gap_y = max(max(j * cell - ry, ry - (j + 1) * cell), 0.0)
+            half2 = reach2 - gap_x * gap_x - gap_y * gap_y
+            if half2 < 0.0:
+                continue
+            half = np.sqrt(half2)
+            k_lo = max(_cell_of(rz - half, cell, nz), 0)
+            k_hi = min(_cell_of(rz + half, cell, nz), nz - 1)
+            if k_lo > k_hi:
+                continue
+            column = i * ny + j
+            key_lo, key_hi = column * nz + k_lo, column * nz + k_hi
+            if dense:
+                a, b = column_starts[column], column_starts[column + 1]
+                while a < b and keys[a] < key_lo:
+                    a += 1
+                while b > a and keys[b - 1] > key_hi:
+                    b -= 1
+            else:
+                a = np.searchsorted(keys, key_lo)
+                b = np.searchsorted(keys, key_hi, side="right")
+            for pos in range(a, b):
+                px[n] = xs[pos] - ox
+                py[n] = ys[pos] - oy
+                pz[n] = zs[pos] - oz
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _classify(n: int, px: np.ndarray, py: np.ndarray, pz: np.ndarray, W: np.ndarray, hh: float,
+              grasp_inside: bool, region: np.ndarray, edge: np.ndarray,
+              grasp: np.ndarray) -> tuple[int, int, int, int, int, int, int]:  # pragma: no cover (compiled)
+    """The tests of n points (``px, py, pz`` about the candidate's origin) against one candidate's tests W
+    (4, 5): region, edge (and region) and grasp (and region) as 0/1 into ``region, edge, grasp`` (n,); returns
+    the counts: region points above the centre, strictly above, below the hand; the same for the edge; grasp
+    points (in the region too when ``grasp_inside``)."""
+    r0, r1, r2, r3, r4 = W[0, 0], W[0, 1], W[0, 2], W[0, 3], W[0, 4]
+    e0, e1, e2, e3, e4 = W[1, 0], W[1, 1], W[1, 2], W[1, 3], W[1, 4]
+    h0, h1, h2, h3, h4 = W[2, 0], W[2, 1], W[2, 2], W[2, 3], W[2, 4]
+    g0, g1, g2, g3, g4 = W[3, 0], W[3, 1], W[3, 2], W[3, 3], W[3, 4]
+    n_centre = n_above = n_below = e_centre = e_above = e_below = n_grasp = 0
+    for k in range(n):
+        x, y, z = px[k], py[k], pz[k]
+        q = (x * x + y * y) + z * z
+        # each test is one chain of fused multiply-adds in the order x, y, z, q, 1 (module docstring)
+        in_region = _fma(r3, q, _fma(r2, z, _fma(r1, y, r0 * x))) + r4 >= 0.0
+        in_edge = in_region & (_fma(e3, q, _fma(e2, z, _fma(e1, y, e0 * x))) + e4 < 0.0)
+        height = _fma(h3, q, _fma(h2, z, _fma(h1, y, h0 * x))) + h4
+        in_grasp = _fma(g3, q, _fma(g2, z, _fma(g1, y, g0 * x))) + g4 >= 0.0
+        up, above, below = height > 0.0, height > hh, height < -hh
+        n_centre += in_region & up
+        n_above += in_region & above
+        n_below += in_region & below
+        e_centre += in_edge & up
+        e_above += in_edge & above
+        e_below += in_edge & below
+        n_grasp += (in_grasp & in_region) if grasp_inside else in_grasp
+        region[k] = in_region
+        edge[k] = in_edge
+        grasp[k] = in_grasp & in_region
+    return n_centre, n_above, n_below, e_centre, e_above, e_below, n_grasp
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _moments(n: int, px: np.ndarray, py: np.ndarray, pz: np.ndarray, mask: np.ndarray,
+             out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``out`` (10,) = ``[count, sum p, sum p_i p_j (i <= j)]`` of the n points ``px, py, pz`` where ``mask``
+    (n,) is 1 (0/1 weights: sums in any order, so compiled with fastmath; tests stay exact elsewhere)."""
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = 0.0
+    for k in range(n):
+        m = mask[k]
+        x, y, z = px[k], py[k], pz[k]
+        mx, my, mz = m * x, m * y, m * z
+        s0 += m
+        s1 += mx
+        s2 += my
+        s3 += mz
+        s4 += mx * x
+        s5 += mx * y
+        s6 += mx * z
+        s7 += my * y
+        s8 += my * z
+        s9 += mz * z
+    out[0], out[1], out[2], out[3], out[4] = s0, s1, s2, s3, s4
+    out[5], out[6], out[7], out[8], out[9] = s5, s6, s7, s8, s9
+
+
+@numba.njit(cache=True, nogil=True)
+def _palm_points(n: int, px: np.ndarray, py: np.ndarray, pz: np.ndarray, mask: np.ndarray, centre: np.ndarray,
+                 R: np.ndarray, L: np.ndarray) -> int:  # pragma: no cover (compiled)
+    """The points where ``mask`` (n,) is 1, about ``centre`` (3,) in the palm frame R (3, 3), into ``L`` (at
+    least n + 1, 3) in order; returns their number."""
+    cx, cy, cz = centre[0], centre[1], centre[2]
+    g = 0
+    for k in range(n):
+        dx, dy, dz = px[k] - cx, py[k] - cy, pz[k] - cz
+        L[g, 0] = _fma(dz, R[2, 0], _fma(dy, R[1, 0], dx * R[0, 0]))
+        L[g, 1] = _fma(dz, R[2, 1], _fma(dy, R[1, 1], dx * R[0, 1]))
+        L[g, 2] = _fma(dz, R[2, 2], _fma(dy, R[1, 2], dx * R[0, 2]))
+        g += mask[k]
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def _local_pass(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, keys: np.ndarray, column_starts: np.ndarray,
+                grid_origin: np.ndarray, cell: float, dims: np.ndarray, reach: float, hh: float,
+                grasp_inside: bool, k: int, tol: float, centres: np.ndarray, origins: np.ndarray, W: np.ndarray,
+                R: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """The local features of M candidates into ``out`` (M, 19 or 22; 22: with the contact normals).
+
+    ``xs, ys, zs`` (N,) the cloud in the grid's order with its sorted voxel ``keys`` (N,), ``column_starts``
+    (``CloudIndex.column_starts``, or empty), the grid's origin (3,), ``cell`` and ``dims`` (3,); per candidate
+    its region centre (M, 3) in world, the origin of its tests (M, 3), the tests W (M, 4, 5) (``_tests``) and
+    its palm axes R (M, 3, 3); every point within ``reach`` [m] of the region centre is tested.
+    """
+    contact = out.shape[1] > 19
+    cap = xs.shape[0] + 1
+    px, py, pz = np.empty(cap), np.empty(cap), np.empty(cap)
+    region, edge = np.empty(cap), np.empty(cap)
+    grasp = np.empty(cap, dtype=np.int64)
+    L = np.empty((cap, 3))  # one candidate's grasp points in its palm frame
+    best = np.empty((3, max(k, 1)))
+    rows = np.empty((3, max(k, 1)), dtype=np.int64)
+    mom = np.empty((2, 10))  # region, edge: [n, sum p, sum p_i p_j] about the origin, world axes
+    A = np.empty((3, 3))
+    w = np.empty(3)
+    V = np.empty((3, 3))
+    centre = np.empty(3)
+    for c in range(centres.shape[0]):
+        n = _gather(xs, ys, zs, keys, column_starts, grid_origin, cell, dims, reach, centres[c], origins[c],
+                    px, py, pz)
+        n_centre, n_above, n_below, e_centre, e_above, e_below, n_grasp = _classify(
+            n, px, py, pz, W[c], hh, grasp_inside, region, edge, grasp)
+        _moments(n, px, py, pz, region, mom[0])
+        _moments(n, px, py, pz, edge, mom[1])
+        n_region, n_edge = mom[0, 0], mom[1, 0]
+        row = out[c]
+        row[0] = n_region
+        row[1] = n_grasp
+        row[2] = n_edge
+        row[3] = _evenness(n_centre, n_region)
+        row[4] = _evenness(n_above, n_above + n_below)
+        row[5] = _evenness(e_centre, n_edge)
+        row[6] = _evenness(e_above, e_above + e_below)
+        _plane_row(mom[0], R[c], tol, A, w, V, row, 7)
+        _plane_row(mom[1], R[c], tol, A, w, V, row, 13)
+        if contact:
+            for i in range(3):  # the region centre about the origin
+                centre[i] = 0.5 * W[c, 0, i]
+            g = _palm_points(n, px, py, pz, grasp, centre, R[c], L)
+            _first_along(L, g, k, best, rows)
+            row[19] = _contact_normal(L, rows[0, :k], 0, tol, A, w, V)
+            row[20] = _contact_normal(L, rows[1, :k], 0, tol, A, w, V)
+            row[21] = _contact_normal(L, rows[2, :k], 2, tol, A, w, V)
