@@ -32,15 +32,17 @@ the arm and hand, fingertips included; on the WAM the palm then moves at most 1 
 
 from __future__ import annotations
 
+import functools
 import logging
 from typing import Sequence
 
 import coal
 import numpy as np
 
+from stairgrasp.services.planning.clearance import BOX, CAPSULE, CYLINDER, SPHERE, scene_pending, self_pending
 from stairgrasp.services.planning.errors import PlanningError
 from stairgrasp.services.planning.kinematics import GeomPlacer
-from stairgrasp.services.planning.occupancy import Occupancy
+from stairgrasp.services.planning.occupancy import CLEAR_MARGIN, Occupancy
 from stairgrasp.services.planning.scene import SceneObstacle
 from stairgrasp.services.robot_model import RobotModel
 from stairgrasp.services.robot_model.distance_field import SphereTable
@@ -49,7 +51,6 @@ __all__ = ["CollisionChecker", "bisection_order"]
 
 log = logging.getLogger(__name__)
 
-_APART = 1e-4  # [m] sphere-vs-shape clearance below which a self pair goes to coal
 _COVER_SPACING_HAND, _COVER_SPACING_ARM = 0.01, 0.02  # [m] outer sphere covers (the search's own spacings)
 _FIRST_CHUNK = 16  # states of a motion checked before the rest (coarse-to-fine: a colliding motion stops early)
 _CACHE = 8  # scenes whose occupancy grid a checker keeps
@@ -57,7 +58,13 @@ _REGION_MARGIN = 0.1  # [m] the occupancy region beyond the robot's reach (hand 
 
 
 def bisection_order(n: int) -> np.ndarray:
-    """Indices 0..n-1 in coarse-to-fine (van der Corput) order: the middle first, then the quarters, ..."""
+    """Indices 0..n-1 in coarse-to-fine (van der Corput) order: the middle first, then the quarters, ...
+    (read-only; kept per n)."""
+    return _bisection_order(max(int(n), 0))
+
+
+@functools.lru_cache(maxsize=4096)
+def _bisection_order(n: int) -> np.ndarray:
     if n <= 0:
         return np.zeros(0, dtype=np.int64)
     order, seen, level = [], set(), 1
@@ -71,61 +78,23 @@ def bisection_order(n: int) -> np.ndarray:
         if level > 4 * n:
             order.extend(i for i in range(n) if i not in seen)
             break
-    return np.asarray(order, dtype=np.int64)
-
-
-_BOX, _SPHERE, _CAPSULE, _CYLINDER = 0, 1, 2, 3
-
-
-def _rotate(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """R p for rotations R (..., 3, 3) and points p (..., 3) (element-wise products: for many small matrices
-    they beat einsum and matmul)."""
-    return p[..., 0:1] * R[..., :, 0] + p[..., 1:2] * R[..., :, 1] + p[..., 2:3] * R[..., :, 2]
-
-
-def _rotate_back(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """R^T p for rotations R (..., 3, 3) and points p (..., 3)."""
-    return p[..., 0:1] * R[..., 0, :] + p[..., 1:2] * R[..., 1, :] + p[..., 2:3] * R[..., 2, :]
-
-
-def _ragged(starts: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For runs (starts (m,), counts (m,) >= 1) of a flat array: the flat indices of all runs' items (T,), the
-    run of each item (T,) and each run's first position among the items (m,)."""
-    first = np.cumsum(counts) - counts
-    run = np.repeat(np.arange(len(counts)), counts)
-    return np.arange(int(counts.sum())) - first[run] + starts[run], run, first
+    out = np.asarray(order, dtype=np.int64)
+    out.setflags(write=False)
+    return out
 
 
 def _primitive(geometry: coal.CollisionGeometry) -> tuple[int, np.ndarray] | None:
-    """(kind, parameters (4,)): box (half sides, -), sphere (radius, -, -, -), capsule and cylinder (radius,
-    half length, -, -) [m]; None for other shapes."""
+    """(kind, parameters (4,)) of ``clearance.shape_distance``: box (half sides, -), sphere (radius, -, -, -),
+    capsule and cylinder (radius, half length, -, -) [m]; None for other shapes."""
     if isinstance(geometry, coal.Box):
-        return _BOX, np.r_[np.asarray(geometry.halfSide, dtype=np.float64), 0.0]
+        return BOX, np.r_[np.asarray(geometry.halfSide, dtype=np.float64), 0.0]
     if isinstance(geometry, coal.Sphere):
-        return _SPHERE, np.array([float(geometry.radius), 0.0, 0.0, 0.0])
+        return SPHERE, np.array([float(geometry.radius), 0.0, 0.0, 0.0])
     if isinstance(geometry, coal.Capsule):
-        return _CAPSULE, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
+        return CAPSULE, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
     if isinstance(geometry, coal.Cylinder):
-        return _CYLINDER, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
+        return CYLINDER, np.array([float(geometry.radius), float(geometry.halfLength), 0.0, 0.0])
     return None
-
-
-def _shape_distance(kind: int, params: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Exact distances (M, n) [m] from points p (M, n, 3), each row in the frame of its own primitive of one
-    kind with parameters (M, 4) (``_primitive``), to that primitive (0 inside)."""
-    if kind == _BOX:
-        gap = np.maximum(np.abs(p) - params[:, None, :3], 0.0)
-        return np.sqrt(np.sum(gap * gap, axis=-1))
-    r = params[:, 0:1]
-    if kind == _SPHERE:
-        return np.maximum(np.sqrt(np.sum(p * p, axis=-1)) - r, 0.0)
-    hl = params[:, 1:2]
-    if kind == _CAPSULE:
-        z = p[..., 2] - np.clip(p[..., 2], -hl, hl)
-        return np.maximum(np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2 + z * z) - r, 0.0)
-    radial = np.maximum(np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2) - r, 0.0)
-    axial = np.maximum(np.abs(p[..., 2]) - hl, 0.0)
-    return np.sqrt(radial * radial + axial * axial)
 
 
 class CollisionChecker:
@@ -168,11 +137,10 @@ class CollisionChecker:
         for g in self.fixed_ids:  # never placed against the scene, and in self pairs measured exactly unless they
             covers[g] = (self._centre_local[g][None, :], self._radius[g:g + 1])  # are no primitive: one sphere then
         # every geom's outer spheres in one flat list: centres (N, 3) in the geom's frame, radii (N,) [m]; geom g's
-        # are the _cover_n[g] from _cover_start[g]
-        self._cover_c = np.vstack([c for c, _ in covers])
+        # from _cover_at[g] to _cover_at[g + 1]
+        self._cover_c = np.ascontiguousarray(np.vstack([c for c, _ in covers]))
         self._cover_r = np.concatenate([r for _, r in covers])
-        self._cover_start = np.cumsum([0] + [len(r) for _, r in covers[:-1]]).astype(np.int64)
-        self._cover_count = np.array([len(r) for _, r in covers], dtype=np.int64)
+        self._cover_at = np.cumsum([0] + [len(r) for _, r in covers]).astype(np.int64)
         # per self pair: the geom measured exactly and the one whose sphere cover is measured against it
         # (kind -1: neither is a primitive, coal decides), see ``_pair_side``
         sides = [self._pair_side(int(a), int(b)) for a, b in zip(self._pair_a, self._pair_b)]
@@ -286,10 +254,10 @@ class CollisionChecker:
         self._occupancy_cache[id(scene)] = (scene, occ)
         return occ
 
-    def _pending(self, R: np.ndarray, t: np.ndarray, centres: np.ndarray, ids: np.ndarray,
+    def _pending(self, R: np.ndarray, t: np.ndarray, shift: np.ndarray, ids: np.ndarray,
                  scene: SceneObstacle) -> np.ndarray:
-        """(S, k) bool: the geoms ``ids`` (k,) placed at R (S, k, 3, 3), t (S, k, 3), their bounding spheres at
-        ``centres`` (S, k, 3), that coal must check against the scene (the rest certainly touch nothing of it)."""
+        """(S, k) bool: the geoms ``ids`` (k,) placed at R (S, G + 1, 3, 3), t (S, G + 1, 3) less ``shift``
+        (S, 3) [m] that coal must check against the scene (the rest certainly touch nothing of it)."""
         S, k = R.shape[0], len(ids)
         if scene.obstacle is None or k == 0 or S == 0:
             return np.zeros((S, k), dtype=bool)
@@ -297,42 +265,20 @@ class CollisionChecker:
         if occ is None:
             if scene.tree is None:
                 return np.ones((S, k), dtype=bool)
+            centres = (R[:, ids] @ self._centre_local[ids][None, :, :, None])[..., 0] + t[:, ids] - shift[:, None]
             r = self._radius[ids] + scene.inflation
             d, _ = scene.tree.query(centres.reshape(-1, 3), k=1, distance_upper_bound=float(r.max()))
             return d.reshape(S, k) <= r[None, :]
-        pending = ~occ.clear_spheres(centres, self._radius[ids][None, :])
-        rs, rj = np.nonzero(pending)
-        if rs.size:  # the bounding spheres that meet a cell: every sphere of the geom's cover, all in one batch
-            g = ids[rj]
-            item, run, first = _ragged(self._cover_start[g], self._cover_count[g])
-            p = _rotate(R[rs, rj][run], self._cover_c[item]) + t[rs, rj][run]  # (T, 3) sphere centres
-            blocked = ~occ.clear_spheres(p, self._cover_r[item])
-            clear = np.add.reduceat(blocked, first) == 0
-            pending[rs[clear], rj[clear]] = False
-        return pending
+        g = occ.grid
+        return scene_pending(R, t, shift, ids, self._centre_local, self._radius, self._cover_c, self._cover_r,
+                             self._cover_at, g.prefix, g.resolution, g.index_min, np.array(g.occupied.shape),
+                             g.unknown_faces(), g.complete, CLEAR_MARGIN)
 
-    def _self_pending(self, R: np.ndarray, t: np.ndarray, centres: np.ndarray) -> np.ndarray:
-        """(S, P) bool: the self pairs coal must check at geoms placed at R (S, G, 3, 3), t (S, G, 3), their
-        bounding spheres at ``centres`` (S, G, 3)."""
-        gap = centres[:, self._pair_a] - centres[:, self._pair_b]
-        pending = np.sum(gap * gap, axis=-1) <= (self._pair_r + 1e-6) ** 2
-        rs, rp = np.nonzero(pending & (self._pair_kind >= 0)[None, :])
-        if rs.size == 0:
-            return pending
-        # the pairs whose bounding spheres meet: the smaller geom's sphere cover against the other's exact shape
-        sph, shp = self._pair_spheres[rp], self._pair_shape[rp]
-        item, run, first = _ragged(self._cover_start[sph], self._cover_count[sph])
-        world = _rotate(R[rs, sph][run], self._cover_c[item]) + t[rs, sph][run]  # (T, 3) sphere centres
-        local = _rotate_back(R[rs, shp][run], world - t[rs, shp][run])  # in the shape's frame
-        kinds = self._pair_kind[rp][run]
-        near = np.zeros(len(item), dtype=bool)
-        for kind in np.unique(kinds).tolist():
-            m = np.flatnonzero(kinds == kind)
-            d = _shape_distance(kind, self._pair_params[rp[run[m]]], local[m][:, None, :])[:, 0]
-            near[m] = d <= self._cover_r[item[m]] + _APART
-        apart = np.add.reduceat(near, first) == 0
-        pending[rs[apart], rp[apart]] = False
-        return pending
+    def _self_pending(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(S, P) bool: the self pairs coal must check at geoms placed at R (S, G + 1, 3, 3), t (S, G + 1, 3)."""
+        return self_pending(R, t, self._pair_a, self._pair_b, self._pair_shape, self._pair_spheres, self._pair_kind,
+                            self._pair_params, self._centre_local, self._radius, self._cover_c, self._cover_r,
+                            self._cover_at)
 
     def _collides(self, g: int, R: np.ndarray, t: np.ndarray, other, T_other: coal.Transform3s) -> bool:
         self._result.clear()
@@ -361,21 +307,17 @@ class CollisionChecker:
         Q_full[:, self._idx_q] = Q
         R, t, out = self._placer.place(Q_full)
         self.n_states_checked += S
-        centres = _rotate(R, self._centre_local) + t  # (S, G, 3) bounding sphere centres
-        shift = standoff * out[:, None, :]
-        t_hand, c_hand = t[:, self.hand_ids] - shift, centres[:, self.hand_ids] - shift
-        R_hand = R[:, self.hand_ids]
+        shift = standoff * out if standoff else np.zeros((S, 3))  # the hand's back-off (S, 3) [m]
+        none = np.zeros((S, 3))
         palm_scene = palm_scene or hand_scene
-        arm = self.arm_ids
-        pend_arm = self._pending(R[:, arm], t[:, arm], centres[:, arm], arm, arm_scene)
+        pend_arm = self._pending(R, t, none, self.arm_ids, arm_scene)
         if palm_scene is hand_scene:
-            pend_hand = self._pending(R_hand, t_hand, c_hand, self.hand_ids, hand_scene)
+            pend_hand = self._pending(R, t, shift, self.hand_ids, hand_scene)
         else:
             pend_hand = np.zeros((S, len(self.hand_ids)), dtype=bool)
             for mask, scene in ((~self.palm_mask, hand_scene), (self.palm_mask, palm_scene)):
-                pend_hand[:, mask] = self._pending(R_hand[:, mask], t_hand[:, mask], c_hand[:, mask],
-                                                   self.hand_ids[mask], scene)
-        pend_self = self._self_pending(R, t, centres)
+                pend_hand[:, mask] = self._pending(R, t, shift, self.hand_ids[mask], scene)
+        pend_self = self._self_pending(R, t)
         # coal on what is left, in state order
         s_arm, k_arm = np.nonzero(pend_arm)
         s_hand, k_hand = np.nonzero(pend_hand)
@@ -401,8 +343,8 @@ class CollisionChecker:
                 g = int(self.arm_ids[k])
                 hit = self._collides(g, R[s, g], t[s, g], *arm_parts)
             elif kd == 1:
-                hit = self._collides(int(self.hand_ids[k]), R_hand[s, k], t_hand[s, k],
-                                     *(palm_parts if self.palm_mask[k] else hand_parts))
+                g = int(self.hand_ids[k])
+                hit = self._collides(g, R[s, g], t[s, g] - shift[s], *(palm_parts if self.palm_mask[k] else hand_parts))
             else:
                 a, b = int(self._pair_a[k]), int(self._pair_b[k])
                 hit = self._collides(a, R[s, a], t[s, a], self._geoms[b], coal.Transform3s(R[s, b], t[s, b]))
@@ -464,22 +406,31 @@ class CollisionChecker:
     def motions_valid(self, motions: Sequence[tuple[np.ndarray, np.ndarray]], resolution: float,
                       arm_scene: SceneObstacle, hand_scene: SceneObstacle | None = None, standoff: float = 0.0,
                       palm_scene: SceneObstacle | None = None) -> np.ndarray:
-        """(M,) bool: ``motion_valid`` of each motion (a, b), all checked in one batch: the motions' states
-        coarse-to-fine across all of them (every motion's middle first), each motion stopping at its first
-        colliding state."""
+        """(M,) bool: ``motion_valid`` of each motion (a, b), all checked in one batch (``check``)."""
+        n = self.model.n_arm + self.model.n_hand
+        return self.check(np.zeros((0, n)), motions, resolution, arm_scene, hand_scene, standoff, palm_scene)[1]
+
+    def check(self, states: np.ndarray, motions: Sequence[tuple[np.ndarray, np.ndarray]], resolution: float,
+              arm_scene: SceneObstacle, hand_scene: SceneObstacle | None = None, standoff: float = 0.0,
+              palm_scene: SceneObstacle | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``valid`` of states (S, n) and ``motion_valid`` of motions [(a, b)] (M), in one batch: (S,) and (M,)
+        bool. The states first, then the motions' inner states coarse-to-fine across all of them (every
+        motion's middle first); each state and each motion stops at its first collision."""
         hand_scene = hand_scene or arm_scene
-        states, group, level = [], [], []
+        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        S = states.shape[0] if states.size else 0
+        parts, group, level = [states[:S]], [np.arange(S, dtype=np.int64)], [np.full(S, -1.0)]
         for m, (a, b) in enumerate(motions):
             inner = self.interpolate(np.asarray(a, float), np.asarray(b, float), resolution)
             if len(inner):
-                states.append(inner[bisection_order(len(inner))])
-                group.append(np.full(len(inner), m, dtype=np.int64))
+                parts.append(inner[bisection_order(len(inner))])
+                group.append(np.full(len(inner), S + m, dtype=np.int64))
                 level.append(np.arange(len(inner)) / len(inner))
-        ok = np.ones(len(motions), dtype=bool)
-        if not states:
-            return ok
+        ok = np.ones(S + len(motions), dtype=bool)
+        if sum(len(p) for p in parts) == 0:
+            return ok[:S], ok[S:]
         order = np.argsort(np.concatenate(level), kind="stable")
-        Q, g = np.vstack(states)[order], np.concatenate(group)[order]
+        Q, g = np.vstack(parts)[order], np.concatenate(group)[order]
         valid = self._first_invalid(Q, arm_scene, hand_scene, standoff, True, palm_scene, g)
         ok[np.unique(g[~valid])] = False
-        return ok
+        return ok[:S], ok[S:]

@@ -2,10 +2,11 @@
 
 The checker places every geom of every state it checks; pinocchio does that one configuration at a time, and
 reading its 20 placements back into numpy costs more than the kinematics itself. When every joint of the model
-is a one-degree-of-freedom revolute joint (the WAM and the BarrettHand are), ``GeomPlacer`` runs the same
-forward kinematics in numpy over all states at once (``oMi[j] = oMi[parent] * jointPlacement[j] *
-rot(axis, q)``, Rodrigues' formula); other models are placed by pinocchio state by state. Both give pinocchio's
-placements to rounding (``tests/test_planning.py`` compares them).
+is a one-degree-of-freedom revolute joint (the WAM and the BarrettHand are), ``GeomPlacer`` runs the compiled
+revolute-chain forward kinematics of the robot model (``robot_model.chain_fk.chain_placements``) over all
+states, with the palm frame as one more "geom" (its rotation's third column is the out axis); other models are
+placed by pinocchio state by state. Both give pinocchio's placements to rounding (``tests/test_planning.py``
+compares them).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from stairgrasp.services.robot_model import RobotModel
+from stairgrasp.services.robot_model.chain_fk import chain_placements
 from stairgrasp.services.robot_model.srs_ik import joint_axis
 
 __all__ = ["GeomPlacer"]
@@ -36,79 +38,45 @@ class GeomPlacer:
         objs = self._gm.geometryObjects
         self.n_geoms = len(objs)
         frame = pm.frames[model.palm_frame_id]
-        self._palm_joint = int(frame.parentJoint)
-        self._palm_z = np.asarray(frame.placement.rotation)[:, 2].copy()  # palm out axis in its joint's frame
-        geom_joint = [int(o.parentJoint) for o in objs]
-        chain: list[tuple] | None = []
-        for j in range(1, pm.njoints):  # pinocchio numbers a joint after its parent
-            axis = joint_axis(pm.joints[j])
-            if axis is None or pm.joints[j].nq != 1:
-                chain = None
-                break
-            M = pm.jointPlacements[j]
-            K = _cross_matrix(axis)
-            R = np.asarray(M.rotation)
-            # R_parent R rot(axis, q), rot = I + sin q K + (1 - cos q) K^2: one product of the parent's rotation
-            # with [R, R K, R K^2, t] (3, 10)
-            chain.append((j, int(pm.parents[j]), np.hstack((R, R @ K, R @ K @ K, np.asarray(M.translation)[:, None])),
-                          int(pm.joints[j].idx_q)))
-        # per joint: the geoms it carries (and the palm's out axis) as one right factor [R_g..., t_g..., z] (3, k)
-        self._carried: list[tuple[int, np.ndarray, np.ndarray, int]] = []
-        for j in sorted(set(geom_joint) | {self._palm_joint}):
-            ids = np.array([g for g in range(self.n_geoms) if geom_joint[g] == j], dtype=np.int64)
-            Rs = [np.asarray(objs[int(g)].placement.rotation) for g in ids]
-            ts = [np.asarray(objs[int(g)].placement.translation)[:, None] for g in ids]
-            z = [self._palm_z[:, None]] if j == self._palm_joint else []
-            self._carried.append((j, ids, np.hstack(Rs + ts + z) if Rs or z else np.zeros((3, 0)), len(z)))
-        self._chain = chain
+        joints = list(range(1, pm.njoints))  # pinocchio numbers a joint after its parent
+        axes = [joint_axis(pm.joints[j]) for j in joints]
+        self._packed: tuple[np.ndarray, ...] | None = None
+        if all(a is not None for a in axes) and all(pm.joints[j].nq == 1 for j in joints):
+            frames = [(o.parentJoint, o.placement) for o in objs] + [(frame.parentJoint, frame.placement)]
+            self._packed = (  # the chain (joint j at index j - 1, the world at -1) and the geoms' frames
+                np.array([pm.parents[j] - 1 for j in joints], dtype=np.int64),
+                np.array([np.asarray(pm.jointPlacements[j].rotation) for j in joints]).reshape(-1, 3, 3),
+                np.array([np.asarray(pm.jointPlacements[j].translation) for j in joints]).reshape(-1, 3),
+                np.array([_cross_matrix(a) for a in axes]).reshape(-1, 3, 3),
+                np.array([pm.joints[j].idx_q for j in joints], dtype=np.int64),
+                np.array([j - 1 for j, _ in frames], dtype=np.int64),
+                np.array([np.asarray(M.rotation) for _, M in frames]).reshape(-1, 3, 3),
+                np.array([np.asarray(M.translation) for _, M in frames]).reshape(-1, 3))
 
     @property
     def vectorised(self) -> bool:
-        """Whether placements come from numpy kinematics (every joint revolute) rather than pinocchio."""
-        return self._chain is not None
+        """Whether placements come from the compiled chain kinematics (every joint revolute), not pinocchio."""
+        return self._packed is not None
 
     def place(self, Q_full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rotations (S, G, 3, 3), translations (S, G, 3) [m] of every geom and the palm's out axis (S, 3) in
-        the world at full configurations Q_full (S, nq) [rad]."""
-        Q = np.asarray(Q_full, dtype=np.float64).reshape(-1, self._pm.nq)
-        if self._chain is None:
+        """Rotations (S, G + 1, 3, 3), translations (S, G + 1, 3) [m] of every geom, then the palm frame, and
+        the palm's out axis (S, 3) in the world at full configurations Q_full (S, nq) [rad]."""
+        Q = np.ascontiguousarray(np.asarray(Q_full, dtype=np.float64).reshape(-1, self._pm.nq))
+        if self._packed is None:
             return self._place_pinocchio(Q)
-        S, G = Q.shape[0], self.n_geoms
-        # states along the last axis: a rotation is held as its columns C[c, i, s] = R[i, c] of state s, so a
-        # product with a fixed right factor F (3, k) is one (k, 3) @ (3, 3 S) product: (R F)[:, k] = P[k]
-        C: list[np.ndarray] = [np.empty(0)] * self._pm.njoints
-        t: list[np.ndarray] = [np.empty(0)] * self._pm.njoints
-        C[0] = np.repeat(np.eye(3)[:, :, None], S, axis=2)
-        t[0] = np.zeros((3, S))
-        for j, parent, F, iq in self._chain:
-            P = (F.T @ C[parent].reshape(3, -1)).reshape(10, 3, S)
-            q = Q[:, iq]
-            C[j] = P[0:3] + np.sin(q) * P[3:6] + (1.0 - np.cos(q)) * P[6:9]
-            t[j] = t[parent] + P[9]
-        C_geom = np.empty((G, 3, 3, S))
-        t_geom = np.empty((G, 3, S))
-        out = np.empty((3, S))
-        for j, ids, F, has_palm in self._carried:
-            P = (F.T @ C[j].reshape(3, -1)).reshape(-1, 3, S)
-            k = len(ids)
-            if k:
-                C_geom[ids] = P[:3 * k].reshape(k, 3, 3, S)
-                t_geom[ids] = P[3 * k:4 * k] + t[j]
-            if has_palm:
-                out[:] = P[-1]
-        return (np.ascontiguousarray(C_geom.transpose(3, 0, 2, 1)), np.ascontiguousarray(t_geom.transpose(2, 0, 1)),
-                np.ascontiguousarray(out.T))
+        R, t = chain_placements(Q, *self._packed)
+        return R, t, R[:, -1, :, 2]
 
     def _place_pinocchio(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        S = Q.shape[0]
-        R = np.empty((S, self.n_geoms, 3, 3))
-        t = np.empty((S, self.n_geoms, 3))
-        out = np.empty((S, 3))
+        S, G = Q.shape[0], self.n_geoms
+        R = np.empty((S, G + 1, 3, 3))
+        t = np.empty((S, G + 1, 3))
         fid = self.model.palm_frame_id
         for s in range(S):
             pin.forwardKinematics(self._pm, self._data, Q[s])
             pin.updateGeometryPlacements(self._pm, self._data, self._gm, self._gdata)
-            out[s] = pin.updateFramePlacement(self._pm, self._data, fid).rotation[:, 2]
-            for g, M in enumerate(self._gdata.oMg):
-                R[s, g], t[s, g] = M.rotation, M.translation
-        return R, t, out
+            M = pin.updateFramePlacement(self._pm, self._data, fid)
+            R[s, G], t[s, G] = M.rotation, M.translation
+            for g, Mg in enumerate(self._gdata.oMg):
+                R[s, g], t[s, g] = Mg.rotation, Mg.translation
+        return R, t, R[:, G, :, 2]

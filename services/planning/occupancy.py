@@ -18,17 +18,19 @@ judges every shape this test does not clear.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from stairgrasp.services.planning.errors import PlanningError
 from stairgrasp.services.robot_model.voxels import OctreeCells, VoxelGrid, octree_cells
 
-__all__ = ["Occupancy", "octree_keys"]
+__all__ = ["CLEAR_MARGIN", "Occupancy", "octree_keys"]
 
 _KEY_SLACK = 1e-5  # [m] a point this close to a cell face also marks the cell beyond it
-_CLEAR_MARGIN = 1e-4  # [m] boxes are grown by this before the test (coal's contact tolerances are far below)
+CLEAR_MARGIN = 1e-4  # [m] boxes are grown by this before the test (coal's contact tolerances are far below)
 _COARSEN = (1, 2, 3, 4, 6, 8, 12, 16)
 
 
@@ -55,6 +57,48 @@ def _key_columns(p: np.ndarray, resolution: float) -> list[tuple[np.ndarray, np.
     for bits in np.ndindex(2, 2, 2):
         out.append(tuple(sides[i][bits[i]] for i in range(3)))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _key_bounds(p: np.ndarray, inv: float, slack: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """The smallest and largest cell index (3,) int64 per axis that ``octree_keys`` gives the points (N, 3)."""
+    kmin = np.full(3, np.iinfo(np.int64).max)
+    kmax = np.full(3, np.iinfo(np.int64).min)
+    for n in range(p.shape[0]):
+        for a in range(3):
+            lo = np.int64(math.floor((p[n, a] - slack) * inv))
+            hi = np.int64(math.floor((p[n, a] + slack) * inv))
+            kmin[a] = min(kmin[a], lo)
+            kmax[a] = max(kmax[a], hi)
+    return kmin, kmax
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark(p: np.ndarray, inv: float, slack: float, k: int, first: np.ndarray,
+          shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover (compiled)
+    """The grid (nx, ny, nz) bool of ``k``-cell blocks from ``first`` (3,) holding any of ``octree_keys``'s cells
+    of the points (N, 3), and its prefix sum (nx + 1, ny + 1, nz + 1) int32 (``VoxelGrid.prefix``)."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    occ = np.zeros((nx, ny, nz), dtype=np.bool_)
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for n in range(p.shape[0]):
+        for a in range(3):  # the cells on either side of a face the point is within the slack of
+            lo[a] = np.int64(math.floor((p[n, a] - slack) * inv)) // k - first[a]
+            hi[a] = np.int64(math.floor((p[n, a] + slack) * inv)) // k - first[a]
+        for i in range(max(lo[0], 0), min(hi[0], nx - 1) + 1):
+            for j in range(max(lo[1], 0), min(hi[1], ny - 1) + 1):
+                for m in range(max(lo[2], 0), min(hi[2], nz - 1) + 1):
+                    occ[i, j, m] = True
+    prefix = np.zeros((nx + 1, ny + 1, nz + 1), dtype=np.int32)
+    for i in range(nx):
+        for j in range(ny):
+            row = np.int32(0)
+            for m in range(nz):
+                row += occ[i, j, m]
+                prefix[i + 1, j + 1, m + 1] = prefix[i, j + 1, m + 1] + prefix[i + 1, j, m + 1] \
+                    - prefix[i, j, m + 1] + row
+    return occ, prefix
 
 
 @dataclass(frozen=True)
@@ -106,9 +150,8 @@ class Occupancy:
         if p.shape[0] == 0:
             return cls.from_cells(OctreeCells(float(resolution), np.zeros((0, 3), np.int64),
                                               np.zeros((0, 3), np.int64), np.zeros(0, np.int64)))
-        columns = _key_columns(p, float(resolution))
-        kmin = np.array([min(int(c[i].min()) for c in columns if c[i].size) for i in range(3)], dtype=np.int64)
-        kmax = np.array([max(int(c[i].max()) for c in columns if c[i].size) for i in range(3)], dtype=np.int64)
+        inv = 1.0 / float(resolution)
+        kmin, kmax = _key_bounds(p, inv, _KEY_SLACK)
         k = 1
         while True:
             res = float(resolution) * k
@@ -127,15 +170,7 @@ class Occupancy:
             if int(np.prod(shape)) <= max_cells:
                 break
             k = next((f for f in _COARSEN if f > k), 2 * k)
-        nx, ny, nz = (int(n) for n in shape)
-        occ = np.zeros(nx * ny * nz, dtype=bool)
-        for ci, cj, ck in columns:
-            i, j, kk = ci // k - first[0], cj // k - first[1], ck // k - first[2]
-            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny) & (kk >= 0) & (kk < nz)
-            occ[((i[inside] * ny + j[inside]) * nz + kk[inside])] = True
-        occ = occ.reshape(nx, ny, nz)
-        prefix = np.zeros((nx + 1, ny + 1, nz + 1), dtype=np.int32)
-        prefix[1:, 1:, 1:] = occ.cumsum(0, dtype=np.int32).cumsum(1, dtype=np.int32).cumsum(2, dtype=np.int32)
+        occ, prefix = _mark(p, inv, _KEY_SLACK, k, first, shape)
         grid = VoxelGrid(res, first, occ, prefix, complete=not bool(unknown.any()), unknown=unknown, exact=False)
         return cls(grid, k)
 
@@ -155,7 +190,7 @@ class Occupancy:
         """(...) bool: the closed world boxes [lo, hi] (..., 3) [m] meet no occupied cell."""
         lo = np.asarray(lo, dtype=np.float64)
         shape = lo.shape[:-1]
-        n = self.grid.count(lo.reshape(-1, 3) - _CLEAR_MARGIN, np.asarray(hi, np.float64).reshape(-1, 3) + _CLEAR_MARGIN)
+        n = self.grid.count(lo.reshape(-1, 3) - CLEAR_MARGIN, np.asarray(hi, np.float64).reshape(-1, 3) + CLEAR_MARGIN)
         return (n == 0).reshape(shape)
 
     def clear_spheres(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:

@@ -110,6 +110,9 @@ class PlanResult:
         raise PlanningError(f"unknown segment {name!r}; segments are {SEGMENTS}")
 
 
+_COLLIDES = np.zeros((0, 0))  # ``GraspPlanner._checked``: a motion between two nodes of the path collides
+
+
 @dataclass
 class _Failure(Exception):
     reason: str
@@ -250,24 +253,26 @@ class GraspPlanner:
         lifted = _Zone(scene.without_target, scene.without_target, self.hand_standoff)
         out = np.asarray(cand.T_world_palm)[:3, 2]
 
-        # 1. approach (solved from the grasp back to the pre-grasp, then reversed)
+        # 1. approach (solved from the grasp back to the pre-grasp, then reversed): the nodes and the merged
+        #    lines of each zone checked in one batch per zone
         chain = approach_chain(model, cand.q_arm, cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
         if chain is None:
             raise _Failure("approach_ik", "no continuous full-pose IK from the grasp back to the pre-grasp")
         k = len(chain) - 1
         back = cfg.pregrasp_distance * (k - np.arange(k + 1)) / max(k, 1)  # distance from the grasp [m]
-        far = back > ck.finger_reach(q_hand) + cfg.contact_margin + 1e-9
+        far = back > ck.finger_reach(q_hand) + cfg.contact_margin + 1e-9  # the first n_far nodes
         nodes = np.hstack((chain, np.tile(q_hand, (len(chain), 1))))
-        if not self._valid(nodes[:1], full if far[0] else contact):
-            raise _Failure("pregrasp_collision", "the pre-grasp configuration collides")
-        if not (self._valid(nodes[1:][far[1:]], full) and self._valid(nodes[1:][~far[1:]], contact)):
-            raise _Failure("approach_collision", "an approach step collides")
         n_far = int(far.sum())
-        if n_far:
-            approach = np.vstack((self._merge(nodes[:n_far], full, "approach_collision"),
-                                  self._merge(nodes[n_far - 1:], contact, "approach_collision")[1:]))
-        else:
-            approach = self._merge(nodes, contact, "approach_collision")
+        far_ok, far_path = self._checked(nodes[:n_far], nodes[:n_far] if n_far else None, full)
+        near_ok, near_path = self._checked(nodes[n_far:], nodes[n_far - 1:] if n_far else nodes, contact)
+        node_ok = np.concatenate((far_ok, near_ok))
+        if not node_ok[0]:
+            raise _Failure("pregrasp_collision", "the pre-grasp configuration collides")
+        if not node_ok.all():
+            raise _Failure("approach_collision", "an approach step collides")
+        if far_path is _COLLIDES or near_path is _COLLIDES:
+            raise _Failure("approach_collision", "a motion between two IK steps collides")
+        approach = near_path if far_path is None else np.vstack((far_path, near_path[1:]))
 
         # 2. lift
         lchain = cartesian_chain(model, cand.q_arm, np.array([0.0, 0.0, 1.0]), cfg.lift_height, cfg.approach_step,
@@ -275,9 +280,11 @@ class GraspPlanner:
         if lchain is None:
             raise _Failure("lift_ik", "no continuous full-pose IK for the straight lift")
         lnodes = np.hstack((lchain, np.tile(q_hand, (len(lchain), 1))))
-        if not self._valid(lnodes[1:], lifted):
+        lift_ok, lift = self._checked(lnodes[1:], lnodes, lifted)
+        if not lift_ok.all():
             raise _Failure("lift_collision", "a lift step collides with the scene without the target")
-        lift = self._merge(lnodes, lifted, "lift_collision")
+        if lift is _COLLIDES:
+            raise _Failure("lift_collision", "a motion between two IK steps collides")
         lift[:, n_arm:] = q_closed
 
         # 3. transit
@@ -286,7 +293,9 @@ class GraspPlanner:
         transit_start = [q0]
         if not np.allclose(q0[n_arm:], q_hand, atol=1e-9):
             shaped = np.concatenate((q0[:n_arm], q_hand))
-            if not (self._valid(shaped[None, :], full) and ck.motion_valid(q0, shaped, cfg.resolution, full.arm)):
+            (shaped_ok,), (moved_ok,) = ck.check(shaped[None, :], [(q0, shaped)], cfg.resolution, full.arm, full.hand,
+                                                 full.standoff, full.palm)
+            if not (shaped_ok and moved_ok):
                 raise _Failure("preshape_collision", "the hand cannot take the candidate's opening at the start")
             transit_start.append(shaped)
         path, planner = self._transit(scene, q0[:n_arm], chain[0], q_hand, deadline, rng, request)
@@ -311,18 +320,15 @@ class GraspPlanner:
         return np.vstack(positions), np.concatenate(times), segments, starts[2], planner
 
     # ------------------------------------------------------------------------------------------ helpers
-    def _valid(self, Q: np.ndarray, zone: _Zone) -> bool:
-        return self.checker.all_valid(Q, zone.arm, zone.hand, zone.standoff, zone.palm) if len(Q) else True
-
     def _motion(self, zone: _Zone) -> Callable[[np.ndarray, np.ndarray], bool]:
         res = self.config.resolution
         return lambda a, b: self.checker.motion_valid(a, b, res, zone.arm, zone.hand, zone.standoff, zone.palm)
 
-    def _merge(self, nodes: np.ndarray, zone: _Zone, reason: str) -> np.ndarray:
-        """Greedy: the longest joint-space lines through equally spaced nodes (N, n) that stay within
-        ``merge_tolerance`` of every node, each motion-checked; unmerged (checked) pieces where that fails."""
-        motion, tol, ck = self._motion(zone), self.config.merge_tolerance, self.checker
-        out, i, N = [nodes[0]], 0, len(nodes)
+    def _lines(self, nodes: np.ndarray) -> list[tuple[int, int]]:
+        """Greedy: the longest joint-space lines (i, j) through equally spaced nodes (N, n) that stay within
+        ``merge_tolerance`` of every node between, from node 0 to node N - 1."""
+        tol, ck = self.config.merge_tolerance, self.checker
+        lines, i, N = [], 0, len(nodes)
         while i < N - 1:
             j = i + 1
             while j + 1 < N:
@@ -331,17 +337,37 @@ class GraspPlanner:
                 if np.max(ck.distance(line[:-1], nodes[i + 1:j + 2][:-1])) > tol:
                     break
                 j += 1
-            if not motion(nodes[i], nodes[j]):
-                if j == i + 1:
-                    raise _Failure(reason, "a motion between two IK steps collides")
-                for m in range(i + 1, j + 1):
-                    if not motion(nodes[m - 1], nodes[m]):
-                        raise _Failure(reason, "a motion between two IK steps collides")
-                    out.append(nodes[m])
-            else:
-                out.append(nodes[j])
+            lines.append((i, j))
             i = j
-        return np.stack(out)
+        return lines
+
+    def _checked(self, states: np.ndarray, path: np.ndarray | None,
+                 zone: _Zone) -> tuple[np.ndarray, np.ndarray | None]:
+        """In one batch: whether each state (S, n) is valid (S,), and the merged waypoints of the node sequence
+        ``path`` (N, n) (``_lines``; a line whose motion collides is replaced by its unit pieces, checked in a
+        second batch), ``_COLLIDES`` when a motion between two successive nodes collides, None without a path.
+        The pieces are not tried when a state is invalid (the caller fails then)."""
+        ck, res = self.checker, self.config.resolution
+        lines = [] if path is None else self._lines(path)
+        ok, line_ok = ck.check(states, [(path[i], path[j]) for i, j in lines], res, zone.arm, zone.hand,
+                               zone.standoff, zone.palm)
+        if path is None:
+            return ok, None
+        pieces = [m for (i, j), good in zip(lines, line_ok) if not good and j > i + 1 for m in range(i + 1, j + 1)]
+        piece_ok: dict[int, bool] = {}
+        if pieces and ok.all():
+            _, good = ck.check(states[:0], [(path[m - 1], path[m]) for m in pieces], res, zone.arm, zone.hand,
+                               zone.standoff, zone.palm)
+            piece_ok = dict(zip(pieces, good.tolist()))
+        way = [path[0]]
+        for (i, j), good in zip(lines, line_ok):
+            if good:
+                way.append(path[j])
+            elif j > i + 1 and all(piece_ok.get(m, False) for m in range(i + 1, j + 1)):
+                way.extend(path[i + 1:j + 1])
+            else:
+                return ok, _COLLIDES
+        return ok, np.stack(way)
 
     def _transit(self, scene: PlanningScene, start: np.ndarray, goal: np.ndarray, q_hand: np.ndarray,
                  deadline: float, rng: np.random.Generator, request: _Request) -> tuple[np.ndarray, str]:

@@ -12,9 +12,12 @@ form, Bohlin & Kavraki 2000):
   are fixed during transit) and reset when the scene token changes: a new scene re-validates only what its
   queries' paths touch;
 - a query joins the start and the goal to their k nearest vertices (and to each other), runs Dijkstra
-  (``scipy.sparse.csgraph``) over the edges not known to be invalid, checks the found path's vertices, then
-  its edges coarse-to-fine, marks what fails and searches again, until a path is fully valid, the graph has no
-  path left (``None``), or the deadline passes (``None``).
+  (``scipy.sparse.csgraph``) over the edges not known to be invalid, checks the found path's vertices and its
+  edges not known to be valid (all in one batch of the checker, each edge coarse-to-fine and stopping at its
+  first collision), marks what fails and searches again, until a path is fully valid, the graph has no path
+  left (``None``), or the deadline passes (``None``). Marking every invalid edge of a path at once, not only the first,
+  leaves the answer unchanged: the first fully valid path found is the shortest through the graph's valid
+  vertices and edges either way (the graph searched always holds them all).
 """
 
 from __future__ import annotations
@@ -115,10 +118,6 @@ class Roadmap:
         N = self.size
         start, goal = np.asarray(start, float), np.asarray(goal, float)
 
-        def edge_ok(a: np.ndarray, b: np.ndarray) -> bool:
-            self.stats.edge_checks += 1
-            return ck.motion_valid(self._full(a, q_hand), self._full(b, q_hand), res, full)
-
         # temporary edges: start (node N) and goal (node N + 1) to their nearest vertices, and to each other
         k = min(self.neighbours, N)
         tmp: list[tuple[int, int, float]] = [(N, N + 1, float(ck.distance(start, goal)))]
@@ -149,34 +148,32 @@ class Roadmap:
             while path[-1] != N:
                 path.append(int(pred[path[-1]]))
             path.reverse()
-            # vertices first: one batch
+            # the path's vertices and every edge of it not known to be valid, in one batch of the checker (each
+            # edge coarse-to-fine, stopping at its first collision)
             inner = [p for p in path[1:-1] if cache.vertex_scene[p] == _UNKNOWN]
-            if inner:
-                self.stats.vertex_checks += len(inner)
-                ok = ck.valid(np.stack([self._full(self.vertices[p], q_hand) for p in inner]), full)
-                for p, good in zip(inner, ok):
-                    cache.vertex_scene[p] = _VALID if good else _INVALID
-                if not ok.all():
-                    continue
-            broken = False
+            todo: list[tuple[bool, int, int, int]] = []  # (temporary?, index, node a, node b)
             for a, b in zip(path[:-1], path[1:]):
                 if a >= N or b >= N:  # a temporary edge
                     t = next(i for i, (ta, tb, _) in enumerate(tmp) if {ta, tb} == {a, b})
                     if tmp_status[t] == _UNKNOWN:
-                        tmp_status[t] = _VALID if edge_ok(q_of(a), q_of(b)) else _INVALID
-                    if tmp_status[t] == _INVALID:
-                        broken = True
-                        break
+                        todo.append((True, t, a, b))
                     continue
                 e = int(np.searchsorted(self._edge_keys, min(a, b) * N + max(a, b)))
-                if cache.edge_scene[e] == _VALID:
+                if cache.edge_scene[e] == _UNKNOWN:
+                    todo.append((False, e, a, b))
+            if inner or todo:
+                self.stats.vertex_checks += len(inner)
+                self.stats.edge_checks += len(todo)
+                states = np.stack([self._full(self.vertices[p], q_hand) for p in inner]) if inner \
+                    else np.zeros((0, len(start) + len(q_hand)))
+                v_ok, e_ok = ck.check(states, [(self._full(q_of(a), q_hand), self._full(q_of(b), q_hand))
+                                               for _, _, a, b in todo], res, full)
+                for p, good in zip(inner, v_ok):
+                    cache.vertex_scene[p] = _VALID if good else _INVALID
+                for (temporary, i, _, _), good in zip(todo, e_ok):
+                    (tmp_status if temporary else cache.edge_scene)[i] = _VALID if good else _INVALID
+                if not (v_ok.all() and e_ok.all()):
                     continue
-                good = edge_ok(q_of(a), q_of(b))
-                cache.edge_scene[e] = _VALID if good else _INVALID
-                if not good:
-                    broken = True
-                    break
-            if not broken:
-                self.stats.served += 1
-                return np.stack([q_of(p) for p in path])
+            self.stats.served += 1
+            return np.stack([q_of(p) for p in path])
         return None
