@@ -636,6 +636,15 @@ def _cell_of(v: float, cell: float, top: int) -> int:  # pragma: no cover (compi
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _same_row(a: np.ndarray, c: int) -> bool:  # pragma: no cover (compiled)
+    """Whether rows c and c - 1 of ``a`` (M, k) are equal."""
+    for i in range(a.shape[1]):
+        if a[c, i] != a[c - 1, i]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _evenness(part: float, whole: float) -> float:  # pragma: no cover (compiled)
     """``|1/2 - part / whole|``, 0.5 (worst) where there is nothing to count."""
     return abs(0.5 - part / whole) if whole > 0.0 else 0.5
@@ -785,12 +794,18 @@ def _local_pass(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, keys: np.ndarray
     w = np.empty(3)
     V = np.empty((3, 3))
     centre = np.empty(3)
+    n = 0
     for c in range(centres.shape[0]):
-        n = _gather(xs, ys, zs, keys, column_starts, grid_origin, cell, dims, reach, centres[c], origins[c],
-                    px, py, pz)
+        # candidates in a row that differ only in roll, spread or opening share the region: gather it once
+        same = c > 0 and _same_row(centres, c) and _same_row(origins, c) and _same_row(W[:, 0], c) and _same_row(
+            W[:, 3], c)
+        if not same:
+            n = _gather(xs, ys, zs, keys, column_starts, grid_origin, cell, dims, reach, centres[c], origins[c],
+                        px, py, pz)
         n_centre, n_above, n_below, e_centre, e_above, e_below, n_grasp = _classify(
             n, px, py, pz, W[c], hh, grasp_inside, region, edge, grasp)
-        _moments(n, px, py, pz, region, mom[0])
+        if not same:
+            _moments(n, px, py, pz, region, mom[0])
         _moments(n, px, py, pz, edge, mom[1])
         n_region, n_edge = mom[0, 0], mom[1, 0]
         row = out[c]

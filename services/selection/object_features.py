@@ -32,6 +32,7 @@ ratios, axis terms and count 0; fewer than 3 points or no dominant direction -> 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -72,7 +73,7 @@ def _segment_rows(points: np.ndarray, R: np.ndarray, t: np.ndarray, tol: float) 
     # the extents depend on the closing and vertical axes only: candidates that differ in standoff or spread
     # share them, so each distinct axis is projected once
     axes, inverse = np.unique(np.concatenate([x, y]), axis=0, return_inverse=True)
-    lo, hi = np.percentile(points @ axes.T, _Q, axis=0)  # (distinct,) each
+    lo, hi = _percentiles(points, axes)
     extent = (hi - lo)[inverse.reshape(-1)]
     out[:, 3] = extent[:m]
     out[:, 6] = extent[m:]
@@ -129,3 +130,92 @@ def object_features(cloud_world: np.ndarray, labels: np.ndarray | None, T_world_
     out[:, 4] = aperture
     out[:, 5] = out[:, 3] / np.maximum(aperture, _MIN_APERTURE)
     return out
+
+
+def _percentiles(points: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.percentile(points @ axes.T, _Q, axis=0)`` (linear interpolation) of the n points (n, 3) [m] projected
+    on u axes (u, 3): the (u,) low and high percentiles, by the compiled ``_percentile_pass``."""
+    n = len(points)
+    q = np.true_divide(np.asarray(_Q), 100)
+    virtual = (n - 1) * q  # numpy's "linear" method
+    below = np.floor(virtual).astype(np.int64)
+    above = np.minimum(below + 1, n - 1)
+    gamma = virtual - below
+    centroid = points.mean(axis=0)
+    rho = float(np.sqrt(((points - centroid) ** 2).sum(axis=1)).max())
+    # axes in a coarse grid order, so that consecutive axes are close (the pass bounds one by the other)
+    order = np.lexsort((axes[:, 2], np.floor(axes[:, 1] * 16), np.floor(axes[:, 0] * 16)))
+    lo, hi = np.empty(len(axes)), np.empty(len(axes))
+    _percentile_pass(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(axes, dtype=np.float64),
+                     order, below, above, gamma, centroid, rho, lo, hi)
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lerp(a: float, b: float, t: float) -> float:  # pragma: no cover (compiled)
+    """numpy's ``_lerp`` (the percentiles' interpolation) for one value."""
+    diff = b - a
+    return b - diff * (1.0 - t) if t >= 0.5 else a + diff * t
+
+
+@numba.njit(cache=True, nogil=True)
+def _percentile_pass(P: np.ndarray, axes: np.ndarray, order: np.ndarray, below: np.ndarray, above: np.ndarray,
+                     gamma: np.ndarray, centroid: np.ndarray, rho: float, lo: np.ndarray,
+                     hi: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """Per axis a (u, 3), in ``order``, the values at ranks ``below[i]``, ``above[i]`` of ``P @ a`` (n points
+    P (n, 3)) interpolated by ``gamma[i]``: i = 0 into ``lo``, i = 1 into ``hi``.
+
+    Exact order statistics with little sorting: along the previous axis b the low ranks' values are at most
+    T; every point then lies at most ``T + c . (a - b) + rho |a - b|`` along a (c the centroid, rho the largest
+    distance of a point from it), so the values up to that bound hold the low ranks of a (likewise above for the
+    high ranks), and only they are sorted. The first axis, and any whose bound keeps half the points, sorts all.
+    """
+    n = P.shape[0]
+    proj = np.empty(n)
+    keep = np.empty(n)
+    t_lo = t_hi = 0.0  # along the previous axis: the value at the highest low rank / the lowest high rank
+    b0 = b1 = b2 = 0.0
+    for t in range(order.shape[0]):
+        u = order[t]
+        a0, a1, a2 = axes[u, 0], axes[u, 1], axes[u, 2]
+        for i in range(n):
+            proj[i] = P[i, 0] * a0 + P[i, 1] * a1 + P[i, 2] * a2
+        d0, d1, d2 = a0 - b0, a1 - b1, a2 - b2
+        slack = rho * np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-9  # 1e-9 m: far above the rounding
+        shift = centroid[0] * d0 + centroid[1] * d1 + centroid[2] * d2
+        for end in range(2):
+            r0, r1 = below[end], above[end]
+            done = False
+            if t > 0:
+                m = 0
+                if end == 0:
+                    cut = t_lo + shift + slack
+                    for i in range(n):
+                        if proj[i] <= cut:
+                            keep[m] = proj[i]
+                            m += 1
+                    if m > r1 and 2 * m <= n:
+                        s = np.sort(keep[:m])
+                        v0, v1 = s[r0], s[r1]
+                        done = True
+                else:
+                    cut = t_hi + shift - slack
+                    for i in range(n):
+                        if proj[i] >= cut:
+                            keep[m] = proj[i]
+                            m += 1
+                    if m >= n - r0 and 2 * m <= n:
+                        s = np.sort(keep[:m])
+                        v0, v1 = s[r0 - (n - m)], s[r1 - (n - m)]
+                        done = True
+            if not done:
+                s = np.sort(proj)
+                v0, v1 = s[r0], s[r1]
+            if end == 0:
+                lo[u] = _lerp(v0, v1, gamma[0])
+                t_lo_next = v1
+            else:
+                hi[u] = _lerp(v0, v1, gamma[1])
+                t_hi_next = v0
+        t_lo, t_hi = t_lo_next, t_hi_next
+        b0, b1, b2 = a0, a1, a2
