@@ -13,6 +13,7 @@ from stairgrasp import protocol as p
 
 from ..convert import candidates_to_wire, funnel_to_wire
 from ..robot_model import RobotModel, obstacle_from_points
+from ..robot_model.compiled import warm_up
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
 from ..targets import proposal_segment, resolve_target
@@ -98,6 +99,7 @@ class SearchHandler:
 
 
 def build(ctx: BuildContext, config: SearchConfig = SearchConfig()) -> Service:
+    log.debug("search: compiled kernels warmed in %.0f ms", warm_up())  # not on the first request
     caller = Caller(ctx.session)
     handler = SearchHandler(RobotCache(caller, ctx.builtin_robots), config)
     return Service(ctx.session, "search", ctx.instance,
