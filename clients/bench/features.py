@@ -1,9 +1,12 @@
 """``bench features``: selection-core speed: features + scores for 1000 candidates on a 25k-point cloud (goal
 <= 10 ms), and the orthogonal / componentwise planners on one segment.
 
-Each line prints the median wall time and the least CPU time of the process (all threads) over the repeats
-(the machine is shared: the CPU time is what the code costs, the wall time what a caller saw). ``--workers 2``
-runs the feature blocks on two threads.
+The features are the shipped model's set (``full``: 36, with the boxes' segment labels and the candidates'
+openings, as the selection service computes them), and the seed's 19 for comparison. The compiled feature code
+(numba, ``cache=True``) is loaded or compiled by a process's first call: that call's time is printed on its own
+line, before the warm repeats. Each other line prints the median wall time and the least CPU time of the process
+(all threads) over the repeats (the machine is shared: the CPU time is what the code costs, the wall time what a
+caller saw). ``--workers 2`` runs the features on two threads.
 
 The cloud is a SwissRanger-like frame (176 x 144 rays, 47.5 x 39.6 deg, seed 000 / ROBOT_FACTS) cast
 analytically at a table with three boxes, so the local-region density is the real sensor's (seed 001 section 2:
@@ -62,6 +65,14 @@ def swissranger_cloud(width: int = 176, height: int = 144) -> np.ndarray:
     return eye + t_best[:, None] * d
 
 
+def box_labels(cloud: np.ndarray) -> np.ndarray:
+    """(N,) the segment label of each point: the box it lies on (0, 1, 2), or -1 (the table)."""
+    labels = np.full(len(cloud), -1)
+    for k, (lo, hi) in enumerate(BOXES):
+        labels[np.all((cloud >= lo - 0.005) & (cloud <= hi + 0.005), axis=1) & (labels < 0)] = k
+    return labels
+
+
 def candidates(cloud: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """n palm poses: 20 grasp points on the boxes, n / 20 random approaches each, palm 5 cm before the point."""
     on_box = np.zeros(len(cloud), dtype=bool)
@@ -105,7 +116,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     from stairgrasp.services.robot_model.hand import Sphere
     from stairgrasp.services.robot_model.hand_geometry import HandGeometry
     from stairgrasp.services.search import best_component, orthogonal_grasps
-    from stairgrasp.services.selection import FEATURE_NAMES, CloudIndex, FeatureConfig, compute_features, score, train
+    from stairgrasp.services.selection import (CloudIndex, FeatureConfig, compute_features, feature_names,
+                                               feature_set_config, score, train)
 
     n_candidates, repeats, workers = options.param("candidates"), options.param("repeats"), options.param("workers")
     if n_candidates < 20 or repeats < 1 or workers < 1:
@@ -115,28 +127,39 @@ def run(options: BenchOptions) -> dict[str, Any]:
     geom = HandGeometry(grasp_sphere=Sphere(0.05, 0.05), region_sphere=Sphere(0.10, 0.10),
                         fingertip_extension_open=0.10, fingertip_extension_closed=0.06, hand_half_height=0.05)
     cloud = swissranger_cloud()
+    labels = box_labels(cloud)
     T = candidates(cloud, n_candidates, rng)
-    model = train(rng.normal(size=(200, len(FEATURE_NAMES))), np.arange(200) % 2, seed=0)
+    openings = rng.uniform(0.0, 1.0, len(T))
+    full = feature_set_config("full", FeatureConfig(workers=workers))
+    seed = FeatureConfig(workers=workers)
+    model = train(rng.normal(size=(200, len(feature_names(full)))), np.arange(200) % 2, seed=0,
+                  feature_names=feature_names(full))
 
-    config = FeatureConfig(workers=workers)
+    t0, c0 = time.perf_counter(), time.process_time()
+    compute_features(cloud, T[:20], geom, full, openings=openings[:20], labels=labels)  # loads or compiles
+    first = _Timing([(time.perf_counter() - t0) * 1e3], [(time.process_time() - c0) * 1e3])
     t_index, index = _ms(lambda: CloudIndex(cloud), repeats)
-    t_feat, F = _ms(lambda: compute_features(index, T, geom, config), repeats)
+    t_seed, _ = _ms(lambda: compute_features(index, T, geom, seed, openings=openings), repeats)
+    t_feat, F = _ms(lambda: compute_features(index, T, geom, full, openings=openings, labels=labels), repeats)
     t_score, _ = _ms(lambda: score(model, F), repeats)
-    t_all, _ = _ms(lambda: score(model, compute_features(cloud, T, geom, config)), repeats)
+    t_all, _ = _ms(lambda: score(model, compute_features(cloud, T, geom, full, openings=openings, labels=labels)),
+                   repeats)
     lo, hi = BOXES[0]
     segment = cloud[np.all((cloud >= lo - 0.005) & (cloud <= hi + 0.005), axis=1)]
     t_orth, targets = _ms(lambda: orthogonal_grasps(segment, geom), repeats)
     t_comp, _ = _ms(lambda: best_component(segment, seed=0), max(1, repeats // 3))
     lines = [f"cloud {len(cloud)} points, {len(T)} candidates, region points mean {F[:, 0].mean():.0f} "
              f"(max {F[:, 0].max():.0f})",
+             f"first call (20 cand.) {first}   (numba: loads the cached code, or compiles it)",
              f"index build           {t_index}",
-             f"features (prebuilt)   {t_feat}",
+             f"features seed (19)    {t_seed}",
+             f"features full (36)    {t_feat}   (the shipped model's set, prebuilt index)",
              f"score                 {t_score}",
              f"index+features+score  {t_all}   (goal <= 10 ms)",
              f"orthogonal planner    {t_orth}  ({len(segment)} segment points, {len(targets)} targets)",
              f"componentwise segment {t_comp}"]
-    timings = {"index": t_index, "features": t_feat, "score": t_score, "index_features_score": t_all,
-               "orthogonal": t_orth, "componentwise": t_comp}
+    timings = {"first_call": first, "index": t_index, "features_seed": t_seed, "features": t_feat,
+               "score": t_score, "index_features_score": t_all, "orthogonal": t_orth, "componentwise": t_comp}
     md = (f"## features ({n_candidates} candidates, {repeats} repeats, {workers} worker(s))\n\n```\n"
           + "\n".join(lines) + "\n```\n")
     return {"trials": repeats, "success_rate": None, "lift_rate": None, "per_object": {},

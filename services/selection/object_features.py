@@ -143,8 +143,12 @@ def _percentiles(points: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.n
     gamma = virtual - below
     centroid = points.mean(axis=0)
     rho = float(np.sqrt(((points - centroid) ** 2).sum(axis=1)).max())
-    # axes in a coarse grid order, so that consecutive axes are close (the pass bounds one by the other)
-    order = np.lexsort((axes[:, 2], np.floor(axes[:, 1] * 16), np.floor(axes[:, 0] * 16)))
+    # the unit axes in bands of polar angle about as wide as their spacing, each band by azimuth, one band one
+    # way and the next the other: consecutive axes are close (the pass bounds one axis's ranks by the last's)
+    width = max(np.sqrt(4.0 * np.pi / max(len(axes), 1)), 0.02)
+    band = np.floor(np.arccos(np.clip(axes[:, 2], -1.0, 1.0)) / width)
+    azimuth = np.arctan2(axes[:, 1], axes[:, 0])
+    order = np.lexsort((np.where(band % 2 == 0, azimuth, -azimuth), band))
     lo, hi = np.empty(len(axes)), np.empty(len(axes))
     _percentile_pass(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(axes, dtype=np.float64),
                      order, below, above, gamma, centroid, rho, lo, hi)
@@ -172,50 +176,43 @@ def _percentile_pass(P: np.ndarray, axes: np.ndarray, order: np.ndarray, below: 
     """
     n = P.shape[0]
     proj = np.empty(n)
-    keep = np.empty(n)
+    keep_lo = np.empty(n)
+    keep_hi = np.empty(n)
     t_lo = t_hi = 0.0  # along the previous axis: the value at the highest low rank / the lowest high rank
     b0 = b1 = b2 = 0.0
     for t in range(order.shape[0]):
         u = order[t]
         a0, a1, a2 = axes[u, 0], axes[u, 1], axes[u, 2]
-        for i in range(n):
-            proj[i] = P[i, 0] * a0 + P[i, 1] * a1 + P[i, 2] * a2
         d0, d1, d2 = a0 - b0, a1 - b1, a2 - b2
         slack = rho * np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-9  # 1e-9 m: far above the rounding
         shift = centroid[0] * d0 + centroid[1] * d1 + centroid[2] * d2
-        for end in range(2):
-            r0, r1 = below[end], above[end]
-            done = False
-            if t > 0:
-                m = 0
-                if end == 0:
-                    cut = t_lo + shift + slack
-                    for i in range(n):
-                        if proj[i] <= cut:
-                            keep[m] = proj[i]
-                            m += 1
-                    if m > r1 and 2 * m <= n:
-                        s = np.sort(keep[:m])
-                        v0, v1 = s[r0], s[r1]
-                        done = True
-                else:
-                    cut = t_hi + shift - slack
-                    for i in range(n):
-                        if proj[i] >= cut:
-                            keep[m] = proj[i]
-                            m += 1
-                    if m >= n - r0 and 2 * m <= n:
-                        s = np.sort(keep[:m])
-                        v0, v1 = s[r0 - (n - m)], s[r1 - (n - m)]
-                        done = True
-            if not done:
-                s = np.sort(proj)
-                v0, v1 = s[r0], s[r1]
-            if end == 0:
-                lo[u] = _lerp(v0, v1, gamma[0])
-                t_lo_next = v1
-            else:
-                hi[u] = _lerp(v0, v1, gamma[1])
-                t_hi_next = v0
-        t_lo, t_hi = t_lo_next, t_hi_next
+        cut_lo = t_lo + shift + slack if t > 0 else -np.inf
+        cut_hi = t_hi + shift - slack if t > 0 else np.inf
+        m_lo = m_hi = 0
+        for i in range(n):
+            v = P[i, 0] * a0 + P[i, 1] * a1 + P[i, 2] * a2
+            proj[i] = v
+            if v <= cut_lo:
+                keep_lo[m_lo] = v
+                m_lo += 1
+            if v >= cut_hi:
+                keep_hi[m_hi] = v
+                m_hi += 1
+        s_all = proj[:0]
+        if t == 0 or m_lo <= below[0] or 2 * m_lo > n or m_hi < n - below[1] or 2 * m_hi > n:
+            s_all = np.sort(proj)
+        if t > 0 and m_lo > above[0] and 2 * m_lo <= n:
+            s = np.sort(keep_lo[:m_lo])
+            v0, v1 = s[below[0]], s[above[0]]
+        else:
+            v0, v1 = s_all[below[0]], s_all[above[0]]
+        lo[u] = _lerp(v0, v1, gamma[0])
+        t_lo = v1
+        if t > 0 and m_hi >= n - below[1] and 2 * m_hi <= n:
+            s = np.sort(keep_hi[:m_hi])
+            v0, v1 = s[below[1] - (n - m_hi)], s[above[1] - (n - m_hi)]
+        else:
+            v0, v1 = s_all[below[1]], s_all[above[1]]
+        hi[u] = _lerp(v0, v1, gamma[1])
+        t_hi = v0
         b0, b1, b2 = a0, a1, a2
