@@ -129,8 +129,60 @@ def test_fast_features_equal_the_straightforward_computation(seed: int) -> None:
                    FeatureConfig(contact_normals=True, group_cell=0.01, workers=2),
                    FeatureConfig(contact_normals=True, group_cell=1.0, workers=3)):
         fast = compute_features(index, T, GEOM, config, openings=openings)
-        np.testing.assert_array_equal(fast[:, :3], slow[:, :3])
-        np.testing.assert_allclose(fast, slow, rtol=1e-6, atol=1e-6)
+        _assert_close_to_reference(fast, slow)
+    # Threads split the candidates; each row is computed the same way, so the bits are the same.
+    one = compute_features(index, T, GEOM, FeatureConfig(contact_normals=True), openings=openings)
+    np.testing.assert_array_equal(
+        compute_features(index, T, GEOM, FeatureConfig(contact_normals=True, workers=4), openings=openings), one)
+    # A row that repeats the previous one's region reuses its gathered points and region moments: the same bits
+    # as the row it repeats (the groups' origins, means over other candidates, move by a rounding: the values
+    # by about 1e-15).
+    twice = compute_features(index, np.repeat(T, 2, axis=0), GEOM, FeatureConfig(contact_normals=True),
+                             openings=np.repeat(openings, 2))
+    np.testing.assert_array_equal(twice[1::2], twice[::2])
+    np.testing.assert_allclose(twice[::2], one, rtol=0, atol=1e-12)
+
+
+def test_jacobi_eigensolver_matches_numpy_eigh() -> None:
+    from stairgrasp.services.selection.features import _eigh3
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(400, 10, 3)) * rng.uniform(1e-4, 0.1, (400, 1, 3))
+    A = np.einsum("mki,mkj->mij", X, X)
+    A[:50] = np.diag([2.0, 1.0, 1.0]) * rng.uniform(0.5, 2.0, (50, 1, 1))  # repeated eigenvalues
+    A[50:100] = np.einsum("mi,mj->mij", X[50:100, 0], X[50:100, 0])  # rank 1
+    A[100] = 0.0
+    w_ref, V_ref = np.linalg.eigh(A)
+    for k in range(len(A)):
+        M, w, V = A[k].copy(), np.empty(3), np.empty((3, 3))
+        _eigh3(M, w, V)
+        scale = max(abs(w_ref[k]).max(), 1e-300)
+        np.testing.assert_allclose(w, w_ref[k], rtol=0, atol=1e-14 * scale)
+        np.testing.assert_allclose(V.T @ V, np.eye(3), atol=1e-14)
+        np.testing.assert_allclose(A[k] @ V, V * w, rtol=0, atol=1e-13 * scale)
+        gaps = np.diff(w_ref[k]) > 1e-6 * scale  # distinct eigenvalues: the same vectors up to sign
+        for i in range(3):
+            if (i == 0 or gaps[i - 1]) and (i == 2 or gaps[i]):
+                np.testing.assert_allclose(np.abs(V[:, i]), np.abs(V_ref[k][:, i]), atol=1e-9)
+
+
+def _assert_close_to_reference(fast: np.ndarray, slow: np.ndarray, ties: np.ndarray | None = None) -> None:
+    """The fast features against the one-candidate-at-a-time reference: counts and evenness exactly (``ties``
+    (M,): candidates with a region point within 1e-12 m of the palm's height 0, where either side is the
+    rounding's; their centre evenness may differ by one point), the plane and contact terms within 1e-9 (1e-6
+    for a region or edge of exactly 3 points, whose third singular value is rounding noise)."""
+    np.testing.assert_array_equal(fast[:, :3], slow[:, :3])
+    exact = [COL["region_evenness_strict"], COL["edge_evenness_strict"]]
+    np.testing.assert_array_equal(fast[:, exact], slow[:, exact])
+    for col, count in ((COL["region_evenness_centre"], 0), (COL["edge_evenness_centre"], 2)):
+        gap = np.abs(fast[:, col] - slow[:, col])
+        off = gap > 0
+        if ties is not None:
+            off &= ~(ties & (gap <= 1.0 / np.maximum(slow[:, count], 1) + 1e-12))
+        assert not off.any(), f"column {col} differs at candidates {np.flatnonzero(off)[:10]}"
+    three = (slow[:, 0] == 3) | (slow[:, 2] == 3)
+    np.testing.assert_allclose(fast[~three, 7:], slow[~three, 7:], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast[three, 7:], slow[three, 7:], rtol=0, atol=1e-6)
 
 
 def test_fast_features_equal_the_straightforward_computation_for_other_hands() -> None:
@@ -141,8 +193,36 @@ def test_fast_features_equal_the_straightforward_computation_for_other_hands() -
                         fingertip_extension_open=0.13, fingertip_extension_closed=0.05, hand_half_height=0.02)
     assert not geom.grasp_inside_region
     config = FeatureConfig(contact_normals=True)
-    np.testing.assert_allclose(compute_features(cloud, T, geom, config, openings=openings),
-                               _reference_features(cloud, T, geom, openings), rtol=1e-6, atol=1e-6)
+    _assert_close_to_reference(compute_features(cloud, T, geom, config, openings=openings),
+                               _reference_features(cloud, T, geom, openings))
+
+
+def test_fast_features_equal_the_straightforward_computation_on_a_captured_frame() -> None:
+    """A real frame (table_box, perception's cloud and grasp points) and the search's candidates: every
+    candidate's grasp point lies on its palm axis (height 0 up to rounding), the case the tests' arithmetic is
+    kept for."""
+    from stairgrasp.adapters.stair2.scene import load_scene
+    from stairgrasp.adapters.stair2.world import SimWorld
+    from stairgrasp.clients.simloop import candidates, capture, stair2_robot
+
+    robot = stair2_robot()
+    with SimWorld(load_scene("table_box"), seed=0) as world:
+        view = capture(world)
+    cands = candidates(view, robot, "full")
+    rows = np.random.default_rng(0).choice(len(cands), min(len(cands), 150), replace=False)
+    T = np.array([cands[i].T_world_palm for i in rows], dtype=float).reshape(-1, 4, 4)
+    openings = np.array([cands[i].opening for i in rows], dtype=float)
+    cloud = np.asarray(view.cloud, np.float64)
+    geom = HandGeometry.from_hand(robot.hand)
+    fast = compute_features(cloud, T, geom, FeatureConfig(contact_normals=True), openings=openings)
+    slow = _reference_features(cloud, T, geom, openings)
+    assert slow[:, 0].min() > 50
+    ties = np.zeros(len(T), dtype=bool)
+    for m, pose in enumerate(T):
+        L = (cloud - pose[:3, 3] - geom.region_sphere.extension * pose[:3, 2]) @ pose[:3, :3]  # palm frame
+        ties[m] = np.any((np.abs(L[:, 1]) < 1e-12) & (np.linalg.norm(L, axis=1) <= geom.region_sphere.radius))
+    assert ties.mean() > 0.9  # the grasp point: the comparison does see the boundary case
+    _assert_close_to_reference(fast, slow, ties)
 
 
 @pytest.mark.parametrize("cell", [0.005, 0.03, 0.5])

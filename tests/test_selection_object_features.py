@@ -133,6 +133,90 @@ def test_collinear_and_planar_segments_are_finite(pts: np.ndarray) -> None:
         assert np.all(np.isfinite(f))
 
 
+def _reference_object_features(cloud: np.ndarray, labels: np.ndarray, T: np.ndarray, openings: np.ndarray,
+                               geom: HandGeometry = GEOM, aperture_open: float = 0.15,
+                               tol: float = 1e-9) -> np.ndarray:
+    """The object features one candidate at a time, as the module docstring reads (labels given): the target
+    segment by the nearest labelled point, its percentiles by ``np.percentile``, its axes by ``np.linalg.eigh``."""
+    on = np.flatnonzero(labels >= 0)
+    rows = []
+    for pose, opening in zip(T, openings):
+        R, t = pose[:3, :3], pose[:3, 3]
+        x, y, z = R[:, 0], R[:, 1], R[:, 2]
+        f = np.zeros(14)
+        f[0:2] = geom.region_sphere.radius
+        aperture = aperture_open * (1.0 - opening)
+        dist = np.linalg.norm(cloud[on] - (t + geom.grasp_sphere.extension * z), axis=1)
+        if len(on) and dist.min() <= geom.region_sphere.radius:
+            seg = cloud[labels == labels[on[np.argmin(dist)]]]
+            d = seg.mean(axis=0) - t
+            f[0], f[1], f[2] = abs(d @ x), abs(d @ y), d @ z
+            for col, axis in ((3, x), (6, y)):
+                lo, hi = np.percentile(seg @ axis, [2.0, 98.0])
+                f[col] = hi - lo
+            if len(seg) >= 3:
+                w, V = np.linalg.eigh(np.cov(seg.T, bias=True))
+                if w[2] - w[0] > tol**2:
+                    f[7:10] = np.abs(z @ V[:, ::-1])
+                    f[10:13] = np.abs(x @ V[:, ::-1])
+            f[13] = np.log1p(len(seg))
+        f[4] = aperture
+        f[5] = f[3] / max(aperture, 0.01)
+        rows.append(f)
+    return np.array(rows).reshape(-1, 14)
+
+
+def _random_poses(rng: np.random.Generator, points: np.ndarray, n: int) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.random(n, random_state=int(rng.integers(1 << 31))).as_matrix()
+    R[: n // 2] = R[0]  # half the candidates share their axes (the search's spreads and standoffs)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = points[rng.integers(0, len(points), n)] - 0.05 * R[:, :, 2]
+    return T
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_object_features_equal_the_straightforward_computation(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cloud, lab = _box_scene(seed)
+    # a second object: a cylinder's side beside the box, and a few points of a third segment
+    angle, height = rng.uniform(0, 2 * np.pi, 700), rng.uniform(0.0, 0.12, 700)
+    cyl = np.c_[0.3 + 0.04 * np.cos(angle), 0.25 + 0.04 * np.sin(angle), TOP[2] - BOX[2] + height]
+    few = TOP + [0.0, -0.3, 0.0] + 0.01 * rng.normal(size=(2, 3))
+    cloud = np.concatenate([cloud, cyl, few])
+    lab = np.r_[lab, np.ones(len(cyl), int), np.full(len(few), 2)]
+    targets = np.concatenate([cloud[rng.choice(len(cloud), 30)], few])
+    T = _random_poses(rng, targets, 400)
+    openings = rng.uniform(0.0, 1.0, len(T))
+    fast = compute_features(cloud, T, GEOM, FULL, openings=openings, labels=lab)[:, 22:]
+    slow = _reference_object_features(cloud, lab, T, openings)
+    assert (slow[:, 13] > 0).sum() > 100 and len(np.unique(slow[:, 13])) >= 3  # several targets, all sizes
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12)
+
+
+def test_object_features_equal_the_straightforward_computation_on_a_captured_frame() -> None:
+    from stairgrasp.adapters.stair2.scene import load_scene
+    from stairgrasp.adapters.stair2.world import SimWorld
+    from stairgrasp.clients.simloop import candidates, capture, stair2_robot, wire_features
+
+    robot = stair2_robot()
+    with SimWorld(load_scene("table_clutter"), seed=0) as world:
+        view = capture(world)
+    cands = candidates(view, robot, "full")
+    T = np.array([c.T_world_palm for c in cands], dtype=float).reshape(-1, 4, 4)
+    openings = np.array([c.opening for c in cands], dtype=float)
+    labels = np.asarray(view.perception.point_segment, np.int32)
+    fast = wire_features(view.cloud, T, openings, robot.hand, feature_set="full", labels=labels)[:, 22:]
+    rows = np.random.default_rng(0).choice(len(T), min(len(T), 300), replace=False)
+    cloud = np.asarray(view.cloud, np.float32).astype(np.float64)
+    slow = _reference_object_features(cloud, labels, T[rows], np.asarray(openings[rows], np.float32).astype(float),
+                                      HandGeometry.from_hand(robot.hand))
+    assert len(np.unique(labels[labels >= 0])) >= 2 and (slow[:, 13] > 0).mean() > 0.9
+    np.testing.assert_allclose(fast[rows], slow, rtol=0, atol=1e-12)
+
+
 def _tiny_model(feature_set: str):
     from stairgrasp.services.selection import feature_names_of
 
