@@ -534,20 +534,25 @@ def _plane_row(mom: np.ndarray, R: np.ndarray, tol: float, A: np.ndarray, w: np.
     ``[n, sum p, sum p_i p_j (i <= j)]`` in world axes and the palm axes R (3, 3): similarity ``|u_i . h|`` for
     i = 1..3, then the squared difference from ideal (0 and 1 without 3 points or a dominant direction)."""
     n = mom[0]
-    S = np.empty((3, 3))
-    S[0, 0], S[0, 1], S[0, 2] = mom[4], mom[5], mom[6]
-    S[1, 0], S[1, 1], S[1, 2] = mom[5], mom[7], mom[8]
-    S[2, 0], S[2, 1], S[2, 2] = mom[6], mom[8], mom[9]
-    s = np.empty(3)
-    for i in range(3):  # palm-frame sums R^T s
-        s[i] = R[0, i] * mom[1] + R[1, i] * mom[2] + R[2, i] * mom[3]
+    s0 = R[0, 0] * mom[1] + R[1, 0] * mom[2] + R[2, 0] * mom[3]  # palm-frame sums R^T s
+    s1 = R[0, 1] * mom[1] + R[1, 1] * mom[2] + R[2, 1] * mom[3]
+    s2 = R[0, 2] * mom[1] + R[1, 2] * mom[2] + R[2, 2] * mom[3]
     inv_n = 1.0 / max(n, 1.0)
-    for i in range(3):  # palm-frame second moments R^T S R about the origin, less s s^T / n: the scatter
+    for j in range(3):  # B = S R (S the symmetric second moments from mom[4:10])
+        A[0, j] = mom[4] * R[0, j] + mom[5] * R[1, j] + mom[6] * R[2, j]
+        A[1, j] = mom[5] * R[0, j] + mom[7] * R[1, j] + mom[8] * R[2, j]
+        A[2, j] = mom[6] * R[0, j] + mom[8] * R[1, j] + mom[9] * R[2, j]
+    b00, b01, b02 = A[0, 0], A[0, 1], A[0, 2]
+    b10, b11, b12 = A[1, 0], A[1, 1], A[1, 2]
+    b20, b21, b22 = A[2, 0], A[2, 1], A[2, 2]
+    s = (s0, s1, s2)
+    for i in range(3):  # the palm-frame second moments R^T S R less s s^T / n: the scatter
+        ri0, ri1, ri2 = R[0, i], R[1, i], R[2, i]
         for j in range(i, 3):
-            acc = 0.0
-            for a in range(3):
-                acc += R[a, i] * (S[a, 0] * R[0, j] + S[a, 1] * R[1, j] + S[a, 2] * R[2, j])
-            A[i, j] = A[j, i] = acc - s[i] * s[j] * inv_n
+            bj0 = b00 if j == 0 else (b01 if j == 1 else b02)
+            bj1 = b10 if j == 0 else (b11 if j == 1 else b12)
+            bj2 = b20 if j == 0 else (b21 if j == 1 else b22)
+            A[i, j] = A[j, i] = (ri0 * bj0 + ri1 * bj1 + ri2 * bj2) - s[i] * s[j] * inv_n
     _eigh3(A, w, V)
     sv0 = np.sqrt(max(w[2], 0.0))
     sv2 = np.sqrt(max(w[0], 0.0))
@@ -761,11 +766,12 @@ def _palm_points(n: int, px: np.ndarray, py: np.ndarray, pz: np.ndarray, mask: n
     cx, cy, cz = centre[0], centre[1], centre[2]
     g = 0
     for k in range(n):
-        dx, dy, dz = px[k] - cx, py[k] - cy, pz[k] - cz
-        L[g, 0] = _fma(dz, R[2, 0], _fma(dy, R[1, 0], dx * R[0, 0]))
-        L[g, 1] = _fma(dz, R[2, 1], _fma(dy, R[1, 1], dx * R[0, 1]))
-        L[g, 2] = _fma(dz, R[2, 2], _fma(dy, R[1, 2], dx * R[0, 2]))
-        g += mask[k]
+        if mask[k]:
+            dx, dy, dz = px[k] - cx, py[k] - cy, pz[k] - cz
+            L[g, 0] = _fma(dz, R[2, 0], _fma(dy, R[1, 0], dx * R[0, 0]))
+            L[g, 1] = _fma(dz, R[2, 1], _fma(dy, R[1, 1], dx * R[0, 1]))
+            L[g, 2] = _fma(dz, R[2, 2], _fma(dy, R[1, 2], dx * R[0, 2]))
+            g += 1
     return g
 
 
