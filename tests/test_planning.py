@@ -375,3 +375,171 @@ def test_time_parameterisation_stays_within_limits(seed: int, n_way: int) -> Non
     assert np.all(np.abs(v) <= vmax * (1 + 1e-9)) and np.all(np.abs(acc) <= amax * (1 + 1e-6))
     # synchronised: every joint of a piece reaches its waypoint at the same sample
     assert np.all(np.diff(idx) > 0)
+
+
+# ------------------------------------------------------------------------------------ batched checks vs coal
+@pytest.fixture(scope="module")
+def captured_scene():
+    """A frame of the simulated STAIR 2 camera on ``table_box``, perceived as the services do: the scene the
+    planning service builds from it (the first segment as the target)."""
+    from stairgrasp.adapters.stair2.world import SimWorld
+    from stairgrasp.clients.simloop import capture
+
+    with SimWorld.from_scene("table_box", seed=0) as world:
+        view = capture(world)
+    cloud = view.cloud.astype(np.float64)
+    labels = np.asarray(view.perception.point_segment)
+    target = int(labels[labels >= 0][0])
+    return PlanningScene.from_points(cloud, labels, target), cloud
+
+
+def random_edges(model: RobotModel, rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Seeded random edges (arm + hand states): from postures over the table to random nearby ones, so that
+    some pass close to the cloud, some through it and some clear of it."""
+    edges = []
+    for _ in range(n):
+        a = np.clip(IK_SEED + rng.normal(0.0, 0.6, 7), model.arm_lower, model.arm_upper)
+        b = np.clip(a + rng.normal(0.0, 0.4, 7), model.arm_lower, model.arm_upper)
+        q_hand = ROBOT.hand.joint_values(str(rng.choice(["power", "balanced"])), float(rng.uniform(0, 1)))
+        edges.append((np.concatenate((a, q_hand)), np.concatenate((b, q_hand))))
+    return edges
+
+
+def test_batched_edge_checks_agree_with_per_state_coal_in_a_captured_scene(model, captured_scene) -> None:
+    scene, _ = captured_scene
+    rng = np.random.default_rng(13)
+    ck = CollisionChecker(model)
+    edges = random_edges(model, rng, 40)
+    res = PlanningConfig().resolution
+    got = ck.motions_valid(edges, res, scene.full)  # one batch, the grid deciding what it can
+    obstacle = scene.full.obstacle
+    states, ref_edges = [], []
+    for a, b in edges:
+        inner = ck.interpolate(a, b, res)
+        free = [not model.in_collision(model.q_full(q[:7], q[7:]), obstacle) for q in inner]  # coal, state by state
+        states.append((inner, free))
+        ref_edges.append(all(free))
+    np.testing.assert_array_equal(got, np.array(ref_edges))
+    assert 0 < got.sum() < len(got)  # both outcomes occur
+    Q = np.vstack([s for s, _ in states])
+    ref = np.concatenate([f for _, f in states])
+    before = ck.n_narrow_phase
+    np.testing.assert_array_equal(ck.valid(Q, scene.full), ref)  # every state, not only each edge's first hit
+    assert ck.n_narrow_phase - before < len(Q)  # the grid decided most of them: far fewer coal calls than states
+    # the contact zone's rules too: fingers against the scene without the target, the palm against all of it
+    Q = Q[::3]
+    got = ck.valid(Q, scene.full, scene.without_target, CONTACT_MARGIN, scene.full)
+    moved_by = model.hand_geom_joints()
+    palm = [g for g in model.hand_geom_ids if not moved_by[g]]
+    fingers = [g for g in model.hand_geom_ids if moved_by[g]]
+    ref = np.array([not (model.arm_in_collision(q_full, scene.full.obstacle)
+                         or model.hand_in_collision(q_full, scene.full.obstacle, CONTACT_MARGIN, palm)
+                         or model.hand_in_collision(q_full, scene.without_target.obstacle, CONTACT_MARGIN, fingers))
+                    for q_full in (model.q_full(q[:7], q[7:]) for q in Q)])
+    np.testing.assert_array_equal(got, ref)
+    assert 0 < got.sum() < len(got)
+
+
+def test_clear_space_tests_never_clear_a_geom_that_coal_finds_in_contact(model, captured_scene) -> None:
+    import coal
+
+    scene, _ = captured_scene
+    rng = np.random.default_rng(14)
+    ck = CollisionChecker(model)
+    Q = np.vstack([np.vstack((a, b)) for a, b in random_edges(model, rng, 150)])
+    Q_full = np.tile(model.q_neutral, (len(Q), 1))
+    Q_full[:, ck._idx_q] = Q
+    R, t, _ = ck._placer.place(Q_full)
+    ids = np.concatenate((ck.arm_ids, ck.hand_ids))
+    pending = ck._pending(R, t, np.zeros((len(Q), 3)), ids, scene.full)
+    self_pending = ck._self_pending(R, t)
+    octree, tf = scene.full.obstacle.collisionGeometry(), scene.full.obstacle.getTransform()
+    request, result = coal.CollisionRequest(), coal.CollisionResult()
+    objs = model.collision_model.geometryObjects
+    touching, cleared = 0, 0
+    for s in range(len(Q)):
+        for j, g in enumerate(ids.tolist()):
+            result.clear()
+            hit = coal.collide(objs[g].geometry, coal.Transform3s(R[s, g], t[s, g]), octree, tf, request, result)
+            touching += hit
+            cleared += not pending[s, j]
+            assert pending[s, j] or not hit, (s, model.geom_names[g])
+        for p, (a, b) in enumerate(zip(ck._pair_a.tolist(), ck._pair_b.tolist())):
+            result.clear()
+            hit = coal.collide(objs[a].geometry, coal.Transform3s(R[s, a], t[s, a]), objs[b].geometry,
+                               coal.Transform3s(R[s, b], t[s, b]), request, result)
+            assert self_pending[s, p] or not hit, (s, model.geom_names[a], model.geom_names[b])
+    assert touching > 0 and cleared > 0.5 * pending.size  # contacts occur, and the tests clear most geoms
+
+
+def test_occupancy_grid_holds_every_octree_cell(captured_scene) -> None:
+    from stairgrasp.services.planning.occupancy import Occupancy, octree_keys
+    from stairgrasp.services.robot_model import obstacle_from_points
+    from stairgrasp.services.robot_model.voxels import OctreeCells, VoxelGrid, octree_cells
+
+    _, cloud = captured_scene
+    on_faces = np.vstack((TABLE, BLOCK))  # points exactly on cell faces (a 1 cm grid)
+    for points in (cloud, on_faces):
+        cells = octree_cells(obstacle_from_points(points, 0.01))
+        keys = octree_keys(points, 0.01)
+        occupied = {tuple(k) for k in keys}
+        for lo, hi in zip(cells.lo, cells.hi):  # every octree cell is one of the grid's (a superset)
+            for cell in np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3):
+                assert tuple(cell) in occupied
+        occ = Occupancy.from_points(points, 0.01, max_cells=10**8)
+        assert occ.coarsen == 1
+        ref = VoxelGrid.from_cells(OctreeCells(0.01, keys, keys + 1, np.ones(len(keys), np.int64)), max_cells=10**8)
+        np.testing.assert_array_equal(occ.grid.occupied, ref.occupied)
+        np.testing.assert_array_equal(occ.grid.prefix, ref.prefix)
+        region = (np.array([0.3, -0.5, 0.6]), np.array([1.0, 0.5, 1.2]))
+        occ = Occupancy.from_points(points, 0.01, region, max_cells=20_000)  # coarsened, cut by the region
+        ref = VoxelGrid.from_cells(OctreeCells(0.01, keys, keys + 1, np.ones(len(keys), np.int64)), region,
+                                   max_cells=20_000, coarsen=occ.coarsen)
+        assert occ.coarsen > 1 and np.array_equal(occ.grid.occupied, ref.occupied)
+        np.testing.assert_array_equal(occ.grid.unknown_faces(), ref.unknown_faces())
+
+
+def test_geom_placements_and_se3_log_match_pinocchio(model) -> None:
+    import pinocchio as pin
+
+    from stairgrasp.services.planning import se3
+    from stairgrasp.services.planning.kinematics import GeomPlacer
+
+    rng = np.random.default_rng(15)
+    placer = GeomPlacer(model)
+    assert placer.vectorised
+    Q = rng.uniform(model.model.lowerPositionLimit, model.model.upperPositionLimit, (50, model.model.nq))
+    R, t, out = placer.place(Q)
+    R_pin, t_pin, out_pin = placer._place_pinocchio(Q)
+    np.testing.assert_allclose(R, R_pin, atol=1e-12)
+    np.testing.assert_allclose(t, t_pin, atol=1e-12)
+    np.testing.assert_allclose(out, out_pin, atol=1e-12)
+    for k in range(600):
+        w = rng.normal(size=3)
+        angle = (rng.uniform(0, np.pi), 10 ** rng.uniform(-9, -2), np.pi - 10 ** rng.uniform(-9, -1))[k % 3]
+        R = pin.exp3(w * angle / np.linalg.norm(w))
+        p = rng.normal(size=3) * 0.1
+        M = pin.SE3(R, p)
+        np.testing.assert_allclose(se3.log6(R, p), pin.log6(M).vector, atol=1e-9)
+        np.testing.assert_allclose(se3.jlog6(R, p), pin.Jlog6(M), atol=1e-9)
+
+
+def test_compiled_full_pose_ik_matches_the_pinocchio_iteration(model, monkeypatch) -> None:
+    from stairgrasp.services.planning import approach
+
+    rng = np.random.default_rng(16)
+    cases = []
+    for k in range(150):
+        q = rng.uniform(model.arm_lower, model.arm_upper)
+        T = model.fk_arm(q)
+        T[:3, 3] += rng.normal(0.0, 0.01 if k % 3 else 0.1, 3)
+        cases.append((T, q, solve_pose_ik(model, T, q)))
+    monkeypatch.setattr(approach, "_ik_chain", lambda _model: None)  # pinocchio's iteration
+    solved = 0
+    for T, q, got in cases:
+        ref = solve_pose_ik(model, T, q)
+        assert (got is None) == (ref is None)
+        if ref is not None:
+            solved += 1
+            np.testing.assert_allclose(got, ref, atol=1e-9)
+    assert 0 < solved < len(cases)  # both outcomes occur

@@ -212,8 +212,8 @@ def solve_pose_ik(model: RobotModel, T_world_palm: np.ndarray, q_seed: np.ndarra
     max_step = float(config.max_step)
     packed = _ik_chain(model)
     if packed is not None:
-        q, ok = _solve(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                       np.asarray(q_seed, dtype=np.float64), lo, hi, *packed, float(config.position_tolerance),
+        q, ok = _solve(np.array(T[:3, :3]), np.array(T[:3, 3]), np.array(q_seed, dtype=np.float64), lo, hi,
+                       *packed, float(config.position_tolerance),
                        float(config.angle_tolerance), int(config.max_iterations), float(config.damping), max_step)
         return q if ok else None
     m, d, fid = model.ik_model, model.ik_data, model.ik_palm_frame_id

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import threading
 from typing import Sequence
 
 import coal
@@ -55,6 +56,8 @@ _COVER_SPACING_HAND, _COVER_SPACING_ARM = 0.01, 0.02  # [m] outer sphere covers 
 _FIRST_CHUNK = 16  # states of a motion checked before the rest (coarse-to-fine: a colliding motion stops early)
 _CACHE = 8  # scenes whose occupancy grid a checker keeps
 _REGION_MARGIN = 0.1  # [m] the occupancy region beyond the robot's reach (hand standoffs; beyond it coal decides)
+_warm_lock = threading.Lock()
+_warmed: list[bool] = []  # the kernels ran once in this process (``CollisionChecker._warm_up``)
 
 
 def bisection_order(n: int) -> np.ndarray:
@@ -162,6 +165,28 @@ class CollisionChecker:
         self.region = (model.p_world_first_joint - half, model.p_world_first_joint + half)  # (3,) corners [m]
         self.n_states_checked = 0
         self.n_narrow_phase = 0
+        with _warm_lock:
+            if not _warmed:
+                self._warm_up()
+                _warmed.append(True)
+
+    def _warm_up(self) -> None:
+        """Run the compiled kernels once on a tiny scene (numba loads them from its disk cache, or compiles them,
+        on a process's first call: a second or more), so that no request's time budget pays for it."""
+        n_arm = self.model.n_arm
+        q = np.concatenate((self.model.home_q_arm, np.zeros(self.model.n_hand)))
+        q = np.clip(q, np.concatenate((self.model.arm_lower, self.model.hand_lower)),
+                    np.concatenate((self.model.arm_upper, self.model.hand_upper)))
+        p = self.model.p_world_first_joint + np.array([[0.5, 0.5, 0.0], [0.5, 0.52, 0.0]])
+        full = SceneObstacle.from_points(p, 0.01)
+        rest = SceneObstacle.from_points(p[:1], 0.01)
+        moved = q.copy()
+        moved[:n_arm] = 0.5 * (self.model.arm_lower + self.model.arm_upper)
+        self.check(q[None, :], [(q, moved)], 0.05, full, rest, 0.01, full)
+        self.check(q[None, :], [(q, moved)], 0.05, full)
+        self._occupancy_cache.clear()
+        self._fixed_cache.clear()
+        self.n_states_checked = self.n_narrow_phase = 0
 
     def _pair_side(self, a: int, b: int) -> tuple[int, int] | None:
         """(shape, spheres): the geom of the pair measured exactly and the one whose sphere cover is measured

@@ -38,7 +38,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from stairgrasp.services.planning.approach import approach_chain, cartesian_chain
+from stairgrasp.services.planning.approach import approach_chain, cartesian_chain, solve_pose_ik
 from stairgrasp.services.planning.checker import CollisionChecker
 from stairgrasp.services.planning.config import PlannerName, PlanningConfig
 from stairgrasp.services.planning.errors import NoPathError, PlanningError
@@ -163,6 +163,7 @@ class GraspPlanner:
         self.vmax = np.concatenate((v, np.full(h, cfg.hand_velocity_limit)))
         self.amax = np.concatenate((a, np.full(h, cfg.hand_acceleration_limit)))
         self.checker = CollisionChecker(self.model)
+        solve_pose_ik(self.model, self.model.fk_arm(self.model.home_q_arm), self.model.home_q_arm)  # compiled once
         self.hand_standoff = CONTACT_MARGIN if cfg.hand_standoff is None else cfg.hand_standoff  # [m]
         self._roadmap: Roadmap | None = None
         self.joint_names = tuple(self.model.arm_joints) + tuple(self.model.hand.joint_names)
