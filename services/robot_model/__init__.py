@@ -1,5 +1,6 @@
 """Robot model: pinocchio kinematics + coal collision built from one MJCF, a general IK, the closed-form IK of
-spherical-shoulder / spherical-wrist arms (the WAM), and a numpy pre-classification of shapes against octrees.
+spherical-shoulder / spherical-wrist arms (the WAM), and an exact pre-classification of shapes against octrees
+(numpy, and numba kernels: ``compiled`` lists them).
 
 Shared by search and planning. Pure core: numpy in, numpy out; no Zenoh, pydantic or Rerun.
 """

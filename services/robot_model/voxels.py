@@ -13,7 +13,9 @@ boolean array over their bounding box (or over a region of it, for a scene too l
 So a verdict of this module never differs from coal's; it only spares the coal calls whose answer is
 obvious (most of them in grasp search: fingers deep in the object, or well clear of everything). A grid with
 its distance field (``VoxelGrid.with_distance``) also asks the field about what these tests leave open
-(``distance_field``: sphere sets against an exact Euclidean distance transform, as exact where they answer).
+(``distance_field``: sphere sets against an exact Euclidean distance transform, as exact where they answer;
+``ShapeTable.verdicts`` runs those tests in one compiled pass, ``grid_verdicts``), and ``ShapeTable.cubes``
+decides cube by cube what is left near contact (``cube_tests``).
 A grid over a region knows which of its faces the region cut (only beyond those may the octree hold cells it
 does not show); a coarsened grid (``coarsen``: each cell several octree cells a side, occupied when any of
 them is) tells FREE shapes only.

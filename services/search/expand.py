@@ -21,7 +21,9 @@ then opening by opening the fingers of the rows it did not block. Scene checks f
 ``ShapeTable`` (``robot_model.voxels``) and the grid's distance field (``robot_model.distance_field``): numpy
 classifications of each placed geom against the octree's occupied cells that are exact where they answer
 (FREE: no occupied cell meets the geom's bounds, or every sphere of a cover is clear of the occupied cubes;
-HIT: an inner sphere or a point inside the geom reaches into an occupied cell); coal decides the rest, so the
+HIT: an inner sphere or a point inside the geom reaches into an occupied cell; compiled with numba,
+``robot_model.grid_verdicts``), then, for what is left near contact, cube by cube (``robot_model.cube_tests``:
+separating axes for boxes, segment-to-cube distances for capsules and spheres); coal decides the rest, so the
 answers are coal's (docs/architecture.md, "The batched collision checker"). Hand verdicts are cached per geom
 on the hand joints that move it (the palm side once per roll, a finger the spread does not move once per
 opening); self-collision pairs whose bounding spheres or sphere covers are apart are not asked.
