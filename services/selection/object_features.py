@@ -57,6 +57,8 @@ OBJECT_FEATURE_NAMES: tuple[str, ...] = (
 
 _MIN_APERTURE = 0.01  # [m] floor of the ratio's denominator (a closed hand)
 _Q = (2.0, 98.0)  # percentiles that bound an extent (drops stray depth returns)
+_SAME_AXIS = 1e-12  # axes this close (rounding apart: e.g. the same approach rolled back) share percentiles, which
+# then move by at most the segment's radius times this (< 1e-12 m)
 
 
 def _segment_rows(points: np.ndarray, R: np.ndarray, t: np.ndarray, tol: float) -> np.ndarray:
@@ -72,9 +74,9 @@ def _segment_rows(points: np.ndarray, R: np.ndarray, t: np.ndarray, tol: float) 
     out[:, 2] = np.einsum("mi,mi->m", d, z)
     # the extents depend on the closing and vertical axes only: candidates that differ in standoff or spread
     # share them, so each distinct axis is projected once
-    axes, inverse = np.unique(np.concatenate([x, y]), axis=0, return_inverse=True)
+    axes, inverse = _distinct_rows(np.concatenate([x, y]))
     lo, hi = _percentiles(points, axes)
-    extent = (hi - lo)[inverse.reshape(-1)]
+    extent = (hi - lo)[inverse]
     out[:, 3] = extent[:m]
     out[:, 6] = extent[m:]
     if n >= 3:
@@ -132,6 +134,18 @@ def object_features(cloud_world: np.ndarray, labels: np.ndarray | None, T_world_
     return out
 
 
+def _distinct_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of X (k, 3) and, per row of X, its distinct row: ``np.unique(X, axis=0,
+    return_inverse=True)`` up to the order of the distinct rows (a lexsort of the columns: 5x faster)."""
+    order = np.lexsort((X[:, 2], X[:, 1], X[:, 0]))
+    S = X[order]
+    new = np.ones(len(S), dtype=bool)
+    new[1:] = np.any(S[1:] != S[:-1], axis=1)
+    inverse = np.empty(len(X), dtype=np.intp)
+    inverse[order] = np.cumsum(new) - 1
+    return S[new], inverse
+
+
 def _percentiles(points: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``np.percentile(points @ axes.T, _Q, axis=0)`` (linear interpolation) of the n points (n, 3) [m] projected
     on u axes (u, 3): the (u,) low and high percentiles, by the compiled ``_percentile_pass``."""
@@ -163,6 +177,24 @@ def _lerp(a: float, b: float, t: float) -> float:  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True)
+def _smallest(vals: np.ndarray, m: int, k: int, sign: float, best: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """The ``k`` smallest of ``sign * vals[:m]`` into ``best[:k]``, ascending, by a bounded insertion (k is
+    about 2 % of the points: far cheaper than sorting them, and numba has no ``argpartition``/fast partition)."""
+    filled = 0
+    for j in range(m):
+        v = sign * vals[j]
+        if filled == k and not v < best[k - 1]:
+            continue
+        i = filled if filled < k else k - 1
+        if filled < k:
+            filled += 1
+        while i > 0 and best[i - 1] > v:
+            best[i] = best[i - 1]
+            i -= 1
+        best[i] = v
+
+
+@numba.njit(cache=True, nogil=True)
 def _percentile_pass(P: np.ndarray, axes: np.ndarray, order: np.ndarray, below: np.ndarray, above: np.ndarray,
                      gamma: np.ndarray, centroid: np.ndarray, rho: float, lo: np.ndarray,
                      hi: np.ndarray) -> None:  # pragma: no cover (compiled)
@@ -173,19 +205,27 @@ def _percentile_pass(P: np.ndarray, axes: np.ndarray, order: np.ndarray, below: 
     T; every point then lies at most ``T + c . (a - b) + rho |a - b|`` along a (c the centroid, rho the largest
     distance of a point from it), so the values up to that bound hold the low ranks of a (likewise above for the
     high ranks), and only they are sorted. The first axis, and any whose bound keeps half the points, sorts all.
+    An axis within ``_SAME_AXIS`` of the last computed one takes its percentiles shifted by ``c . (a - b)``.
     """
     n = P.shape[0]
     proj = np.empty(n)
     keep_lo = np.empty(n)
     keep_hi = np.empty(n)
-    t_lo = t_hi = 0.0  # along the previous axis: the value at the highest low rank / the lowest high rank
+    best = np.empty(n)
+    # along the last computed axis b: the value at the highest low rank / the lowest high rank, the percentiles
+    t_lo = t_hi = lo_b = hi_b = 0.0
     b0 = b1 = b2 = 0.0
     for t in range(order.shape[0]):
         u = order[t]
         a0, a1, a2 = axes[u, 0], axes[u, 1], axes[u, 2]
         d0, d1, d2 = a0 - b0, a1 - b1, a2 - b2
-        slack = rho * np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + 1e-9  # 1e-9 m: far above the rounding
+        delta = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        slack = rho * delta + 1e-9  # 1e-9 m: far above the rounding
         shift = centroid[0] * d0 + centroid[1] * d1 + centroid[2] * d2
+        if t > 0 and delta <= _SAME_AXIS:  # the last computed axis's values, shifted: within rho * delta
+            lo[u] = lo_b + shift
+            hi[u] = hi_b + shift
+            continue
         cut_lo = t_lo + shift + slack if t > 0 else -np.inf
         cut_hi = t_hi + shift - slack if t > 0 else np.inf
         m_lo = m_hi = 0
@@ -198,21 +238,20 @@ def _percentile_pass(P: np.ndarray, axes: np.ndarray, order: np.ndarray, below: 
             if v >= cut_hi:
                 keep_hi[m_hi] = v
                 m_hi += 1
-        s_all = proj[:0]
-        if t == 0 or m_lo <= below[0] or 2 * m_lo > n or m_hi < n - below[1] or 2 * m_hi > n:
-            s_all = np.sort(proj)
-        if t > 0 and m_lo > above[0] and 2 * m_lo <= n:
-            s = np.sort(keep_lo[:m_lo])
-            v0, v1 = s[below[0]], s[above[0]]
-        else:
-            v0, v1 = s_all[below[0]], s_all[above[0]]
+        # the ranks among the kept values (a prefix, or a suffix, of the sorted projections), or among all
+        if not (t > 0 and m_lo > above[0] and 2 * m_lo <= n):
+            keep_lo[:n] = proj
+            m_lo = n
+        _smallest(keep_lo, m_lo, above[0] + 1, 1.0, best)
+        v0, v1 = best[below[0]], best[above[0]]
         lo[u] = _lerp(v0, v1, gamma[0])
         t_lo = v1
-        if t > 0 and m_hi >= n - below[1] and 2 * m_hi <= n:
-            s = np.sort(keep_hi[:m_hi])
-            v0, v1 = s[below[1] - (n - m_hi)], s[above[1] - (n - m_hi)]
-        else:
-            v0, v1 = s_all[below[1]], s_all[above[1]]
+        if not (t > 0 and m_hi >= n - below[1] and 2 * m_hi <= n):
+            keep_hi[:n] = proj
+            m_hi = n
+        _smallest(keep_hi, m_hi, n - below[1], -1.0, best)  # the largest: rank r is -best[n - 1 - r]
+        v0, v1 = -best[n - 1 - below[1]], -best[n - 1 - above[1]]
         hi[u] = _lerp(v0, v1, gamma[1])
         t_hi = v0
+        lo_b, hi_b = lo[u], hi[u]
         b0, b1, b2 = a0, a1, a2
