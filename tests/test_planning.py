@@ -355,10 +355,25 @@ def test_full_pose_ik_and_chains(model, grasp) -> None:
 
 
 def test_bisection_order_is_a_permutation_middle_first() -> None:
-    for n in range(1, 40):
+    def reference(n: int) -> list[int]:  # level by level, each index at its first appearance
+        order, seen, level = [], set(), 1
+        while len(order) < n:
+            for k in range(1, 2 * level, 2):
+                i = min(n - 1, int(k * n / (2 * level)))
+                if i not in seen:
+                    seen.add(i)
+                    order.append(i)
+            level *= 2
+            if level > 4 * n:
+                order.extend(i for i in range(n) if i not in seen)
+                break
+        return order
+
+    for n in list(range(1, 40)) + [353, 1000, 1001]:
         order = bisection_order(n)
         assert sorted(order.tolist()) == list(range(n))
         assert order[0] == n // 2
+        assert order.tolist() == reference(n)
 
 
 @settings(max_examples=40, deadline=None)

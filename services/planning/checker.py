@@ -68,22 +68,23 @@ def bisection_order(n: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4096)
 def _bisection_order(n: int) -> np.ndarray:
+    """Level by level (1, 2, 4, ... up to 4 n parts), the indices ``int(k n / (2 level))`` for odd k, each index
+    at its first appearance, then any index no level gave, in increasing order."""
     if n <= 0:
         return np.zeros(0, dtype=np.int64)
-    order, seen, level = [], set(), 1
-    while len(order) < n:
-        for k in range(1, 2 * level, 2):
-            i = min(n - 1, int(k * n / (2 * level)))
-            if i not in seen:
-                seen.add(i)
-                order.append(i)
+    parts = []
+    level = 1
+    while level <= 4 * n:
+        k = np.arange(1, 2 * level, 2)
+        parts.append(np.minimum(n - 1, (k * n / (2 * level)).astype(np.int64)))
         level *= 2
-        if level > 4 * n:
-            order.extend(i for i in range(n) if i not in seen)
-            break
-    out = np.asarray(order, dtype=np.int64)
-    out.setflags(write=False)
-    return out
+    seq = np.concatenate(parts)
+    _, first = np.unique(seq, return_index=True)
+    order = seq[np.sort(first)]
+    if len(order) < n:
+        order = np.concatenate((order, np.setdiff1d(np.arange(n), order)))
+    order.setflags(write=False)
+    return order
 
 
 def _primitive(geometry: coal.CollisionGeometry) -> tuple[int, np.ndarray] | None:
@@ -294,10 +295,8 @@ class CollisionChecker:
             r = self._radius[ids] + scene.inflation
             d, _ = scene.tree.query(centres.reshape(-1, 3), k=1, distance_upper_bound=float(r.max()))
             return d.reshape(S, k) <= r[None, :]
-        g = occ.grid
         return scene_pending(R, t, shift, ids, self._centre_local, self._radius, self._cover_c, self._cover_r,
-                             self._cover_at, g.prefix, g.resolution, g.index_min, np.array(g.occupied.shape),
-                             g.unknown_faces(), g.complete, CLEAR_MARGIN)
+                             self._cover_at, *occ.kernel_args, CLEAR_MARGIN)
 
     def _self_pending(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(S, P) bool: the self pairs coal must check at geoms placed at R (S, G + 1, 3, 3), t (S, G + 1, 3)."""
@@ -328,7 +327,8 @@ class CollisionChecker:
             valid[:] = False
             return valid
         group = np.zeros(S, dtype=np.int64) if group is None else np.asarray(group, dtype=np.int64)
-        Q_full = np.tile(self.model.q_neutral, (S, 1))
+        Q_full = np.empty((S, len(self.model.q_neutral)))
+        Q_full[:] = self.model.q_neutral
         Q_full[:, self._idx_q] = Q
         R, t, out = self._placer.place(Q_full)
         self.n_states_checked += S

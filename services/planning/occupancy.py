@@ -18,6 +18,7 @@ judges every shape this test does not clear.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -185,6 +186,14 @@ class Occupancy:
     def resolution(self) -> float:
         """Grid cell size [m]."""
         return self.grid.resolution
+
+    @functools.cached_property
+    def kernel_args(self) -> tuple:
+        """The grid as ``clearance.scene_pending`` takes it: prefix sum, cell size, first cell, shape, cut faces,
+        complete."""
+        g = self.grid
+        return (g.prefix, float(g.resolution), np.asarray(g.index_min, dtype=np.int64),
+                np.array(g.occupied.shape, dtype=np.int64), np.asarray(g.unknown_faces(), dtype=bool), bool(g.complete))
 
     def clear(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """(...) bool: the closed world boxes [lo, hi] (..., 3) [m] meet no occupied cell."""
