@@ -825,6 +825,10 @@ def _local_pass(xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, keys: np.ndarray
         _plane_row(mom[0], R[c], tol, A, w, V, row, 7)
         _plane_row(mom[1], R[c], tol, A, w, V, row, 13)
         if contact:
+            # the same grasp points in the same palm frame (a spread or opening apart): the same contact normals
+            if same and _same_row(R[:, :, 0], c) and _same_row(R[:, :, 1], c) and _same_row(R[:, :, 2], c):
+                row[19], row[20], row[21] = out[c - 1, 19], out[c - 1, 20], out[c - 1, 21]
+                continue
             for i in range(3):  # the region centre about the origin
                 centre[i] = 0.5 * W[c, 0, i]
             g = _palm_points(n, px, py, pz, grasp, centre, R[c], L)
