@@ -209,7 +209,10 @@ def test_fast_features_equal_the_straightforward_computation_on_a_captured_frame
     with SimWorld(load_scene("table_box"), seed=0) as world:
         view = capture(world)
     cands = candidates(view, robot, "full")
-    rows = np.random.default_rng(0).choice(len(cands), min(len(cands), 150), replace=False)
+    # 150 consecutive candidates in the search's order: rolls, spreads and openings of one approach follow each
+    # other, so rows reuse the previous row's region and contact normals
+    start = int(np.random.default_rng(0).integers(0, max(len(cands) - 150, 1)))
+    rows = np.arange(start, min(start + 150, len(cands)))
     T = np.array([cands[i].T_world_palm for i in rows], dtype=float).reshape(-1, 4, 4)
     openings = np.array([cands[i].opening for i in rows], dtype=float)
     cloud = np.asarray(view.cloud, np.float64)
