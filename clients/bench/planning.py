@@ -122,13 +122,13 @@ def run(options: BenchOptions) -> dict[str, Any]:
     config = PlanningConfig(planner=planner_name, seed=seed)
     kept = GraspPlanner(model, robot.velocity_limits, robot.acceleration_limits, config)
     cold, warm, fallbacks, failures = [], [], 0, 0
-    states, coal_calls = [], []
+    states, coal_calls, warm_cpu = [], [], []
     for scene, found in cases:
         for planner, out in ((GraspPlanner(model, robot.velocity_limits, robot.acceleration_limits, config), cold),
                              (kept, warm)):
             ck = planner.checker
             counts = (ck.n_states_checked, ck.n_narrow_phase)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 plan = planner.plan(PlanningScene(scene.full, scene.without_target), start_q, found)
             except NoPathError:
@@ -137,11 +137,13 @@ def run(options: BenchOptions) -> dict[str, Any]:
             out.append((time.perf_counter() - t) * 1e3)
             fallbacks += (out is warm) and plan.rank > 0
             if out is warm:
+                warm_cpu.append((time.process_time() - c) * 1e3)
                 states.append(ck.n_states_checked - counts[0])
                 coal_calls.append(ck.n_narrow_phase - counts[1])
     lines = [f"planner {planner_name}: {len(cases)} scenes with candidates of {n_scenes}",
              f"  cold (fresh roadmap): {percentiles(cold)}",
              f"  warm (kept roadmap):  {percentiles(warm)}",
+             f"  warm, CPU time (this process; less sensitive to other load): {percentiles(warm_cpu)}",
              f"  scene build per request (not in the above): {percentiles(scene_ms)}"]
     if states:
         lines.append(f"  warm plan: {np.median(states):.0f} states checked, {np.median(coal_calls):.0f} coal calls "
@@ -172,7 +174,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
                 "p99": float(np.percentile(ms, 99)), "n": len(ms)}
 
     return {"trials": len(cases), "success_rate": None, "lift_rate": None, "per_object": {},
-            "latency_ms": stats(warm), "cold_ms": stats(cold), "warm_ms": stats(warm), "scene_ms": stats(scene_ms),
+            "latency_ms": stats(warm), "cold_ms": stats(cold), "warm_ms": stats(warm), "warm_cpu_ms": stats(warm_cpu), "scene_ms": stats(scene_ms),
             "states_checked": float(np.median(states)) if states else None,
             "coal_calls": float(np.median(coal_calls)) if coal_calls else None, "agreement": agree,
             "fallbacks": fallbacks, "failures": failures, "markdown": md}

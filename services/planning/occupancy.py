@@ -92,13 +92,19 @@ def _mark(p: np.ndarray, inv: float, slack: float, k: int, first: np.ndarray,
                 for m in range(max(lo[2], 0), min(hi[2], nz - 1) + 1):
                     occ[i, j, m] = True
     prefix = np.zeros((nx + 1, ny + 1, nz + 1), dtype=np.int32)
-    for i in range(nx):
+    for i in range(nx):  # three separable running sums, each along contiguous memory: z, then y, then x
         for j in range(ny):
             row = np.int32(0)
             for m in range(nz):
                 row += occ[i, j, m]
-                prefix[i + 1, j + 1, m + 1] = prefix[i, j + 1, m + 1] + prefix[i + 1, j, m + 1] \
-                    - prefix[i, j, m + 1] + row
+                prefix[i + 1, j + 1, m + 1] = row
+        for j in range(1, ny + 1):
+            for m in range(1, nz + 1):
+                prefix[i + 1, j, m] += prefix[i + 1, j - 1, m]
+    for i in range(1, nx + 1):
+        for j in range(1, ny + 1):
+            for m in range(1, nz + 1):
+                prefix[i, j, m] += prefix[i - 1, j, m]
     return occ, prefix
 
 
