@@ -142,7 +142,7 @@ def test_kept_candidates_are_at_their_points_feasible_and_minimally_open(arm7, l
 
 def test_funnel_accounts_for_every_combination(full_on_lone_box) -> None:
     f = full_on_lone_box.funnel
-    assert f.targets == 3 and f.directions == 3 * 28
+    assert f.targets == 3 and f.directions == 3 * (7 * 3 + 1)  # straight down (pitch 90) is one direction
     assert f.standoffs == 3 * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
     assert f.kept + f.no_free_opening + f.too_wide == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
@@ -264,6 +264,33 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
     f = r.funnel
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
     assert f.kept + f.no_free_opening == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
+
+
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_each_direction_is_searched_once_and_only_repeats_are_dropped(wam, wam_scene, closed_form: bool) -> None:
+    """Straight down, every yaw of the grid is the same direction: with ``distinct_directions`` its first yaw
+    alone is searched. The other yaws only repeated its candidates (the same palm pose, arm configuration,
+    spread, opening and standoff, to rounding), so the candidates are the whole grid's with the repeats taken
+    out, in the same order (closed-form IK: the first of each, bit for bit), or the same set (DLS)."""
+    obstacle, points = wam_scene
+    once = expand(points, obstacle, wam, config=SearchConfig(closed_form_ik=closed_form))
+    grid = expand(points, obstacle, wam, config=SearchConfig(closed_form_ik=closed_form, distinct_directions=False))
+    assert once.funnel.directions == len(points) * (7 * 3 + 1)
+    assert grid.funnel.directions == len(points) * 7 * 4
+
+    def key(c) -> tuple:  # the candidate to 1e-6 (m, rad)
+        return (c.point_index, c.spread, c.opening, round(c.standoff, 9), np.round(c.T_world_palm, 6).tobytes(),
+                np.round(c.q_arm, 6).tobytes())
+
+    first: dict[tuple, object] = {}
+    for c in grid.candidates:
+        first.setdefault(key(c), c)
+    assert len(first) < 0.8 * len(grid.candidates)  # the grid does repeat itself (straight down is common)
+    assert len({key(c) for c in once.candidates}) == len(once.candidates)  # nothing twice
+    if closed_form:
+        assert candidate_keys(once.candidates) == candidate_keys(list(first.values()))
+    else:
+        assert sorted(map(key, once.candidates)) == sorted(first)
 
 
 @pytest.mark.parametrize("field", [False, True])

@@ -55,6 +55,11 @@ class SearchConfig:
         contact_margin: the hand is checked against the scene at its close pose backed off this far along
             -out [m] (one 1 cm octree cell: a hand resting on the surface is not inside it; coal octrees take
             no negative security margins).
+        distinct_directions: in ``full`` mode, try each approach direction of the yaw x pitch grid once: at
+            pitch 90 deg (straight down) every yaw gives the same direction, and the wrist rolls already turn
+            the palm about it, so the other yaws would only repeat the first one's candidates (on a table_box
+            frame 2658 of 6172 candidates were such exact repeats, arm configuration included); False keeps
+            the whole grid, repeats and all.
         aperture_clearance: the fingertips must clear the target's points within their reach by this much
             on each side of the palm, across the closing direction, at the chosen opening [m] (one octree
             cell and the camera's noise; ``robot_model.aperture``).
@@ -78,6 +83,7 @@ class SearchConfig:
     roll_deg: tuple[float, float] = (-165.0, 165.0)
     standoff_gaps: tuple[float, ...] = STANDOFF_GAPS
     contact_margin: float = CONTACT_MARGIN
+    distinct_directions: bool = True
     aperture_clearance: float = 0.01
     opening_relax: int = 2
     max_object_points: int = 256

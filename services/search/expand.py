@@ -49,6 +49,9 @@ from stairgrasp.services.search.result import SearchResult
 
 __all__ = ["expand"]
 
+# two unit directions closer than this (cosine; about 1.4e-6 rad) are the same: the grid's yaws at pitch 90 deg
+_SAME_DIRECTION = 1.0 - 1e-12
+
 log = logging.getLogger(__name__)
 
 
@@ -143,17 +146,23 @@ def expand(
         if constraints.target_segment is not None and int(segment_ids[k]) != constraints.target_segment:
             counts["other_segment"] += 1
             continue
-        counts["directions"] += len(config.pitches) * len(config.yaws) if config.mode == "full" else 1
         directions = []
         if config.mode == "full":
             az = azimuth(p, p_base)
+            seen: list[np.ndarray] = []
             for pitch in config.pitches:
                 for yaw in config.yaws:
                     out = approach_direction(float(yaw), float(pitch), az)
+                    if config.distinct_directions and any(float(o @ out) > _SAME_DIRECTION for o in seen):
+                        continue  # straight down every yaw is the same direction: its first yaw stands for all
+                    seen.append(out)
+                    counts["directions"] += 1
                     if constraints.in_cone(out):
                         directions.append((float(yaw), float(pitch), out))
                     else:
                         counts["outside_approach_cone"] += 1
+        else:
+            counts["directions"] += 1
         todo.append((k, p, directions))
     if config.mode == "full" and config.closed_form_ik and model.closed_form_ik is not None:
         solved_all = clock.run("ik", _solve_closed_form, model, todo, home, standoffs)
