@@ -35,13 +35,15 @@ def _box_cloud(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return cloud, labels
 
 
+POINTS = np.array([[BOX_XY[0], BOX_XY[1], TABLE_Z + BOX[2]], [BOX_XY[0], BOX_XY[1] + 0.03, TABLE_Z + BOX[2]]])
+
+
 @pytest.fixture(scope="module")
 def box_search():
     robot = stair2_robot()
     cloud, labels = _box_cloud(np.random.default_rng(3))
-    points = np.array([[BOX_XY[0], BOX_XY[1], TABLE_Z + BOX[2]], [BOX_XY[0], BOX_XY[1] + 0.03, TABLE_Z + BOX[2]]])
     cfg = SearchConfig(pitch_deg=(60.0, 90.0))
-    result = expand(points, obstacle_from_points(cloud, 0.01), robot.model, cfg, segment_ids=np.zeros(2, np.int32),
+    result = expand(POINTS, obstacle_from_points(cloud, 0.01), robot.model, cfg, segment_ids=np.zeros(2, np.int32),
                     cloud=cloud, labels=labels)
     return robot, cloud, labels, cfg, result
 
@@ -71,14 +73,15 @@ def test_the_opening_clears_the_box_and_is_not_flat(box_search) -> None:
     openings = np.array([c.opening for c in r.candidates])
     assert (openings > 0.0).mean() > 0.5, np.unique(openings, return_counts=True)  # flat fingers are no default
     box = cloud[labels == 0]
+    step = int(np.ceil(len(box) / cfg.max_object_points))  # the search's even subsample of the target's points
     steps = list(hand.opening_steps)
     for c in r.candidates[:: max(1, len(r.candidates) // 50)]:
         o = steps.index(c.opening)
         reach = np.array([hand.fingertip_extension(x) for x in steps])
-        extent = object_extent(box, c.T_world_palm[None], reach, hand.grasp_sphere.radius)[0, o]
+        target = np.vstack((box[::step], POINTS[c.point_index][None, :]))
+        extent = object_extent(target, c.T_world_palm[None], reach, hand.grasp_sphere.radius)[0, o]
         bounds = finger_bounds(model, c.spread, c.opening)
-        # the fingertips clear the box (search used an even subsample of its points: 5 mm of slack)
-        assert np.all(bounds >= extent + cfg.aperture_clearance - 0.005)
+        assert np.all(bounds >= extent + cfg.aperture_clearance - 1e-9)  # the fingertips clear the box
 
 
 def test_standoff_travels_on_the_wire(box_search) -> None:
