@@ -40,11 +40,16 @@ Implementation (compiled with numba; ``stairgrasp bench features``):
   into the palm frame and their scatter matrices (and the contact-normal planes) decomposed by a 3x3 Jacobi
   eigensolver in the same pass (numpy's batched ``eigh`` costs about 10 us a 3x3 matrix, more than a candidate's
   whole budget).
+* The search lists an approach's rolls, spreads and openings one after the other: a row whose region centre,
+  origin and region / grasp tests equal the previous row's reuses its gathered points and region moments, and,
+  with the same palm axes too, its contact normals (the same points in the same frame). About 90 % of the rows
+  of a captured frame share the previous row's region.
 * Every test of a (candidate, point) pair is the sign of a linear function ``w . [p, |p|^2, 1]`` of the point p
   relative to an origin shared by the candidates whose region centres lie in one ``group_cell`` grid cell (their
   mean region centre): the spheres ``r^2 - |p - c|^2 >= 0``, the half-spaces ``(p - c) . a - b``. It is evaluated
   as one chain of fused multiply-adds in the order ``p_x, p_y, p_z, |p|^2, 1``, the arithmetic of the matrix
-  product the earlier (grouped numpy) implementation used, so a point on a boundary rounds to the same side.
+  product the earlier (grouped numpy) implementation used (OpenBLAS's kernel here: checked on all 888 test values
+  below 1e-14 in a captured frame), so a point on a boundary rounds to the same side.
   This matters: every candidate's own grasp point lies on its palm axis, at height ``0 +- 1e-18..1e-15`` m, and
   the region's centre count depends on its side. All in float64: a float32 test would move points within ~1e-8
   m of a boundary across it.
