@@ -13,6 +13,7 @@ import numpy as np
 
 from stairgrasp import protocol as p
 
+from ..robot_model.hand import Sphere
 from ..robot_model.hand_geometry import HandGeometry
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
@@ -53,6 +54,20 @@ class SelectionHandler:
                                  f"the service computes {feature_names(self.features)} for its feature set "
                                  f"{self.model.feature_set!r}")
 
+    def warm_up(self) -> float:
+        """Run the feature kernels (compiled, numba) once on a small made-up scene and hand, so that loading or
+        compiling them happens when the service is built, not inside a request's budget; returns [ms]."""
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(0)
+        cloud = rng.normal(scale=0.03, size=(200, 3)) + np.array([0.6, 0.0, 0.8])
+        T = np.repeat(np.eye(4)[None], 2, axis=0)
+        T[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # palm down over the points
+        T[:, :3, 3] = [[0.6, 0.0, 0.86], [0.61, 0.01, 0.86]]
+        geom = HandGeometry(Sphere(0.05, 0.05), Sphere(0.10, 0.10), 0.01, 0.10, 0.05)  # BarrettHand-like sizes
+        compute_features(CloudIndex(cloud), T, geom, self.features, openings=np.array([0.2, 0.4]),
+                         labels=np.zeros(len(cloud), np.int32))
+        return (time.perf_counter() - t0) * 1e3
+
     def score(self, request: p.ScoreRequest, ctx: CallContext) -> p.Scores:
         if request.ranker == "random":
             return self._random(request)
@@ -92,6 +107,7 @@ def build(ctx: BuildContext, config: SelectionServiceConfig = SelectionServiceCo
     caller = Caller(ctx.session)
     handler = SelectionHandler(RobotCache(caller, ctx.builtin_robots),
                                SHIPPED_MODEL_PATH if config.model is None else Path(config.model), config.features)
+    log.debug("selection: compiled kernels warmed in %.0f ms", handler.warm_up())  # not on the first request
     return Service(ctx.session, "selection", ctx.instance,
                    [Verb("score", p.ScoreRequest, handler.score)],
                    workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
