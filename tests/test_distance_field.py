@@ -176,13 +176,11 @@ def test_search_with_the_field_keeps_exactly_the_coal_candidates(stair2: RobotMo
     assert counts[0] == counts[1] and counts[0]["no_free_opening"] > counts[0]["kept"]
 
 
-def test_cube_verdicts_never_contradict_coal_near_contact(scene) -> None:
-    """The exact cube tests (``ShapeTable.cubes``, for what the field leaves to coal): on random poses, half of
-    them moved to touch the scene (a shape centred near an occupied cube), on the whole grid and on a region
-    grid, no FREE that coal finds in contact, no HIT that it finds free; they decide most of what the field
-    could not; cylinders (not handled) and a coarsened grid decide nothing."""
+def _near_contact_cases(scene, seed: int):
+    """4000 random shape poses, half moved to touch the scene's boxes, with coal's verdicts, a shape table, the
+    whole grid with its field and a region grid: the cases the exact pre-checks are judged on."""
     obstacle, boxes = scene
-    rng = np.random.default_rng(45)
+    rng = np.random.default_rng(seed)
     n = 4000
     ids = rng.integers(0, len(SHAPES), n)
     R, t = _poses(rng, n, [0.45, -0.15, 0.68], [0.75, 0.15, 1.05])
@@ -192,6 +190,15 @@ def test_cube_verdicts_never_contradict_coal_near_contact(scene) -> None:
     table = ShapeTable(SHAPES, spacing=0.01)
     grid = VoxelGrid.from_obstacle(obstacle).with_distance()
     region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    return obstacle, ids, R, t, truth, table, grid, region
+
+
+def test_cube_verdicts_never_contradict_coal_near_contact(scene) -> None:
+    """The exact cube tests (``ShapeTable.cubes``, for what the field leaves to coal): on random poses, half of
+    them moved to touch the scene (a shape centred near an occupied cube), on the whole grid and on a region
+    grid, no FREE that coal finds in contact, no HIT that it finds free; they decide most of what the field
+    could not; cylinders (not handled) and a coarsened grid decide nothing."""
+    obstacle, ids, R, t, truth, table, grid, region = _near_contact_cases(scene, 45)
     decided = {}
     for name, g in (("grid", grid), ("region", region)):
         verdict = table.cubes(g, ids, R, t)
@@ -213,17 +220,7 @@ def test_compiled_verdicts_are_the_numpy_tests_and_never_contradict_coal(scene) 
     """``ShapeTable.verdicts`` (classify then refine in one compiled pass) on random poses, half of them near
     contact, whole and region grids: the numpy tests' verdicts (but for a placement's rounding at a cell
     boundary), never a FREE or HIT against coal; a coarsened grid goes the numpy way (FREE only)."""
-    obstacle, boxes = scene
-    rng = np.random.default_rng(46)
-    n = 4000
-    ids = rng.integers(0, len(SHAPES), n)
-    R, t = _poses(rng, n, [0.45, -0.15, 0.68], [0.75, 0.15, 1.05])
-    near = rng.random(n) < 0.5
-    t[near] = boxes[rng.choice(len(boxes), int(near.sum())), :3] + rng.normal(0.0, 0.02, (int(near.sum()), 3))
-    truth = _coal_truth(obstacle, ids, R, t)
-    table = ShapeTable(SHAPES, spacing=0.01)
-    grid = VoxelGrid.from_obstacle(obstacle).with_distance()
-    region = VoxelGrid.from_obstacle(obstacle, (np.array([0.5, -0.1, 0.7]), np.array([0.7, 0.1, 0.95])))
+    obstacle, ids, R, t, truth, table, grid, region = _near_contact_cases(scene, 46)
     for name, g in (("grid", grid), ("region", region.with_distance())):
         got = table.verdicts(g, ids, R, t)
         want = table.classify(g, ids, R, t)

@@ -99,6 +99,18 @@ def log6(R: np.ndarray, p: np.ndarray) -> np.ndarray:  # pragma: no cover (compi
 
 
 @numba.njit(cache=True, nogil=True)
+def _add_half_skew(M: np.ndarray, v: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """M += skew(v / 2) in place (pinocchio's ``addSkew`` of half the vector), for a (3, 3) M."""
+    h0, h1, h2 = 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]
+    M[0, 1] -= h2
+    M[0, 2] += h1
+    M[1, 0] += h2
+    M[1, 2] -= h0
+    M[2, 0] -= h1
+    M[2, 1] += h0
+
+
+@numba.njit(cache=True, nogil=True)
 def _jlog3(theta: float, w: np.ndarray) -> np.ndarray:  # pragma: no cover (compiled)
     if theta < _PREC3:  # (the other branch's divisions are not evaluated: numba raises on 0 / 0)
         alpha = 1.0 / 12.0 + theta * theta / 720.0
@@ -112,13 +124,7 @@ def _jlog3(theta: float, w: np.ndarray) -> np.ndarray:  # pragma: no cover (comp
         for c in range(3):
             J[r, c] = alpha * w[r] * w[c]
         J[r, r] += diag
-    h0, h1, h2 = 0.5 * w[0], 0.5 * w[1], 0.5 * w[2]  # addSkew
-    J[0, 1] -= h2
-    J[0, 2] += h1
-    J[1, 0] += h2
-    J[1, 2] -= h0
-    J[2, 0] -= h1
-    J[2, 1] += h0
+    _add_half_skew(J, w)
     return J
 
 
@@ -145,13 +151,7 @@ def jlog6(R: np.ndarray, p: np.ndarray) -> np.ndarray:  # pragma: no cover (comp
         for c in range(3):
             C[r, c] = v3 * w[c] + beta * w[r] * p[c]
         C[r, r] += wTp * beta
-    h0, h1, h2 = 0.5 * p[0], 0.5 * p[1], 0.5 * p[2]  # addSkew
-    C[0, 1] -= h2
-    C[0, 2] += h1
-    C[1, 0] += h2
-    C[1, 2] -= h0
-    C[2, 0] -= h1
-    C[2, 1] += h0
+    _add_half_skew(C, p)
     out = np.zeros((6, 6))
     for r in range(3):
         for c in range(3):
