@@ -36,6 +36,11 @@ def cmd_request(args: argparse.Namespace) -> int:
     from stairgrasp.clients.client import GraspClient, GraspError
     from stairgrasp.clients.demo import summary
 
+    if not 0 <= args.rehearse <= p.MAX_REHEARSALS:  # refused before connecting
+        message = f"--rehearse must be in [0, {p.MAX_REHEARSALS}] (candidates to rehearse), got {args.rehearse}"
+        print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
+              if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
+        return 1
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
         client = GraspClient(connect=connect)
@@ -50,7 +55,7 @@ def cmd_request(args: argparse.Namespace) -> int:
         try:
             result = client.grasp(strategy=args.strategy, execute=args.execute, timeout=args.timeout,
                                   on_progress=show, robot=args.robot, search_mode=args.search_mode,
-                                  seed=args.seed)
+                                  seed=args.seed, rehearse=args.rehearse)
         except GraspError as e:
             if args.json:
                 print(json.dumps({"error": {"code": e.code.value, "stage": e.stage, "message": e.message,
@@ -82,4 +87,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p_.add_argument("--search-mode", default="full", choices=[m.value for m in p.SearchMode])
     p_.add_argument("--timeout", type=float, default=60.0, help="time budget [s]")
     p_.add_argument("--seed", type=int, default=0)
+    p_.add_argument("--rehearse", type=int, default=0, metavar="K",
+                    help="try the best K candidates on the adapter's simulated copy of the perceived object "
+                         "first and put the first that holds there first (0..64; 0 = none)")
     p_.set_defaults(func=cmd_request)

@@ -49,7 +49,8 @@ KINDS: dict[str, type[m.WireModel]] = {
         m.GraspRequest, m.GraspResult, m.Progress, m.ErrorReply, m.RobotDescription, m.Health,
         m.HealthRequest, m.RobotState, m.Echo, m.CaptureRequest, m.Capture, m.DescribeRequest,
         m.ResetRequest, m.ExecuteRequest, m.ExecutionReport, m.PerceiveRequest, m.ExpandRequest,
-        m.ScoreRequest, m.ProposeRequest, m.PlanRequest, m.Plan, m.CancelRequest, m.Ack,
+        m.ScoreRequest, m.ProposeRequest, m.PlanRequest, m.Plan, m.CancelRequest, m.Ack, m.RehearseRequest,
+        m.Rehearsal,
     )
 }
 

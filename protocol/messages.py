@@ -24,7 +24,7 @@ __all__ = [
     "Progress", "ErrorReply", "HandSpec", "RobotDescription", "Health", "HealthRequest", "RobotState",
     "Echo", "CaptureRequest", "Capture", "DescribeRequest", "ResetRequest", "ExecuteRequest",
     "ExecutionReport", "PerceiveRequest", "ExpandRequest", "ScoreRequest", "ProposeRequest", "PlanRequest",
-    "Plan", "CancelRequest", "Ack",
+    "Plan", "CancelRequest", "Ack", "RehearseRequest", "Rehearsal", "MAX_REHEARSALS",
 ]
 
 MAX_POINTS = 2_000_000  # points in one cloud (a 640 x 480 frame is 307 200)
@@ -32,6 +32,7 @@ MAX_PIXELS = 2048 * 2048  # depth pixels in one frame
 MAX_CANDIDATES = 20_000  # the seed's search space is at most 672 x 20 = 13 440 (seed 000 section 6.1)
 MAX_WAYPOINTS = 100_000
 MAX_JOINTS = 64
+MAX_REHEARSALS = 64  # grasps one rehearsal may try (each is a simulated trial of about half a second)
 MAX_STANDOFF = 0.5  # [m] palm site to grasp point along out; far beyond any hand's reach
 MAX_FEATURES = 256
 MAX_NAME = 128
@@ -138,7 +139,7 @@ class PointCloud(WireModel):
 
 
 class Plane(WireModel):
-    """The support plane n . p + d = 0, n a unit normal pointing up (away from the support)."""
+    """The support plane n . p = offset [m], n a unit normal pointing up (away from the support)."""
 
     normal: Vec3
     offset: float
@@ -352,6 +353,9 @@ class GraspRequest(WireModel):
     cloud: PointCloud | None = None  # a client-supplied cloud instead of capturing
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     planner: Literal["prm", "rrtconnect"] = "prm"
+    # try the best this many candidates of the target on the adapter's simulated copy of the perceived object
+    # before planning, and put the first that holds there first (0 = no rehearsal; docs/architecture.md)
+    rehearse: Annotated[int, Field(ge=0, le=MAX_REHEARSALS)] = 0
 
 
 class Outcome(WireModel):
@@ -365,6 +369,7 @@ class RankedCandidate(WireModel):
     index: Annotated[int, Field(ge=0)]
     score: Annotated[float, Field(ge=0.0, le=1.0)]
     status: Literal["chosen", "no_path", "not_tried", "skipped"] = "not_tried"
+    rehearsed: bool | None = None  # held on the perceived copy (None: not rehearsed)
 
 
 class GraspResult(WireModel):
@@ -517,6 +522,51 @@ class ExecutionReport(WireModel):
     lifted: bool
     held: bool
     message: Text = ""
+
+
+class RehearseRequest(WireModel):
+    """Try grasps on a simulated copy of the perceived object (the adapter's rehearsal, docs/architecture.md).
+
+    ``points``: the target segment's cloud, world frame [m]; ``plane``: the perceived support plane. Row i of
+    ``q_arm`` (the arm joints at the close pose [rad]), ``spread`` and ``opening`` is grasp i; grasps are tried
+    in order, each from the same reset, and ``stop_at_first_held`` ends the rehearsal at the first that holds.
+    """
+
+    points: Annotated[np.ndarray, ArraySpec(("float32",), (None, 3), 3 * MAX_POINTS)]
+    plane: Plane
+    q_arm: Annotated[np.ndarray, ArraySpec(("float64",), (None, None), MAX_REHEARSALS * MAX_JOINTS)]
+    spread: Annotated[list[Name], Field(min_length=1, max_length=MAX_REHEARSALS)]
+    opening: Annotated[np.ndarray, ArraySpec(("float32",), (None,), MAX_REHEARSALS)]
+    stop_at_first_held: bool = True
+
+    @model_validator(mode="after")
+    def _sizes(self) -> "RehearseRequest":
+        k = len(self.spread)
+        if self.q_arm.ndim != 2 or self.q_arm.shape[0] != k or self.opening.shape[0] != k:
+            raise ValueError(f"q_arm, spread and opening must have one row per grasp ({k})")
+        if ((self.opening < 0) | (self.opening > 1)).any():
+            raise ValueError("opening must lie in [0, 1]")
+        if self.points.shape[0] < 4:
+            raise ValueError("a copy needs at least 4 points of the target")
+        return self
+
+
+class Rehearsal(WireModel):
+    """What a rehearsal found: per grasp tried (in the request's order; fewer than asked when it stopped at
+    the first that held) whether the copy was lifted and held, the failed stage ("" when held); the copy's
+    assumed mass [kg]."""
+
+    held: Annotated[list[bool], Field(max_length=MAX_REHEARSALS)]
+    lifted: Annotated[list[bool], Field(max_length=MAX_REHEARSALS)]
+    failure: Annotated[list[Annotated[str, Field(max_length=MAX_NAME)]], Field(max_length=MAX_REHEARSALS)]
+    mass: NonNegative
+    message: Text = ""
+
+    @model_validator(mode="after")
+    def _sizes(self) -> "Rehearsal":
+        if not len(self.held) == len(self.lifted) == len(self.failure):
+            raise ValueError("held, lifted and failure must have one entry per grasp tried")
+        return self
 
 
 class PerceiveRequest(WireModel):

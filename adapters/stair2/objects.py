@@ -23,6 +23,10 @@ Shapes and their parameters (all lengths in metres, full extents unless named ``
   rim); built of convex tiles (``hull`` parts) that meet face to face, so it has no gaps and no overlaps;
 - ``ring(radius, tube_radius, segments)``: a torus lying flat (a coil of wire), outer radius ``radius``, the
   bundle's cross-section radius ``tube_radius``, of convex sectors; its hole is empty;
+- ``hulls(parts)``: convex parts given inline by their vertices (a list of parts, each a list of ``[x, y, z]``
+  in metres; MuJoCo collides each as its convex hull), re-based on z = 0 with the footprint centred: a convex
+  decomposition without a file, or a model built from a point cloud (``rehearsal.py``); the parts should not
+  overlap (their volumes add up to the mass);
 - ``mesh(path, scale)``: a ``.obj`` or ``.stl`` file in metres, collided as **convex parts**: an OBJ with
   several ``o`` blocks (what a convex decomposition tool writes) gives one convex part per block; any other
   mesh is decomposed with CoACD (``decompose_mesh``; cached per file content and scale, in memory and under
@@ -59,7 +63,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SHAPE_TYPES = ("box", "cylinder", "sphere", "capsule", "ellipsoid", "plate", "bowl", "cup", "shell", "ring", "L",
-               "U", "C", "tri_corner", "mesh")
+               "U", "C", "tri_corner", "hulls", "mesh")
 COACD_THRESHOLD = 0.05  # CoACD's concavity threshold (its default): parts deviate < 5% of the mesh's size
 CACHE_DIR = Path.home() / ".cache" / "stairgrasp" / "coacd"
 MESH_SUFFIXES = (".obj", ".stl")
@@ -211,6 +215,8 @@ def build_parts(shape: ShapeSpec) -> tuple[Part, ...]:
             _bar(np.array([w / 2, w / 2, th]), np.array([w / 2, w / 2, a]), w, w),  # type: ignore[operator]
         ]
         return _centre_footprint(bars)
+    if t == "hulls":
+        return _centre_footprint([_hull(np.asarray(v, dtype=np.float64)) for v in g("parts")])  # type: ignore[union-attr]
     if t == "mesh":
         return _mesh_parts(Path(str(g("path"))), float(g("scale")))  # type: ignore[arg-type]
     raise ObjectError(f"unknown shape type {t!r}; allowed: {SHAPE_TYPES}")

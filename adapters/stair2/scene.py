@@ -201,10 +201,35 @@ _SHAPE_PARAMS: dict[str, dict[str, tuple[str, object]]] = {
     "shell": {"radii": ("len3", None), "wall": ("len", 0.005), "opening": ("opening", "down"),
               "segments": ("segments", 16)},
     "ring": {"radius": ("len", None), "tube_radius": ("len", None), "segments": ("segments", 20)},
+    "hulls": {"parts": ("hulls", None)},
     "mesh": {"path": ("path", None), "scale": ("scale", 1.0)},
 }
+MAX_HULLS, MAX_HULL_VERTICES = 512, 1024  # a ``hulls`` shape's parts, and vertices a part
 SOLREF_RANGE = ((0.004, 1.0), (0.1, 2.0))  # timeconst >= 2 timesteps (MuJoCo's advice), dampratio
 SOLIMP_RANGE = ((1e-4, 0.9999), (1e-4, 0.9999), (1e-4, 0.2), (1e-4, 0.9999), (1.0, 10.0))
+
+
+def _hulls(raw: object, where: str) -> tuple[tuple[tuple[float, float, float], ...], ...]:
+    """A ``hulls`` shape's parts: 1..MAX_HULLS lists of 4..MAX_HULL_VERTICES finite [x, y, z] [m], each
+    spanning a volume (not flat), all within 1 m of each other."""
+    from .objects import hull_volume
+
+    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_HULLS:
+        raise SceneError(f"{where}: expected a list of 1 to {MAX_HULLS} convex parts, got {type(raw).__name__}"
+                         + (f" of {len(raw)}" if isinstance(raw, list) else ""))
+    parts = []
+    for k, part in enumerate(raw):
+        w = f"{where}[{k}]"
+        if not isinstance(part, list) or not 4 <= len(part) <= MAX_HULL_VERTICES:
+            raise SceneError(f"{w}: expected a list of 4 to {MAX_HULL_VERTICES} vertices [x, y, z]")
+        v = np.array([_vec(x, 3, f"{w}[{i}] [m]", -3.0, 3.0) for i, x in enumerate(part)], dtype=np.float64)
+        if hull_volume(v) < 1e-9:
+            raise SceneError(f"{w}: the vertices span no volume (their convex hull is flat)")
+        parts.append(tuple(tuple(float(c) for c in row) for row in v))
+    every = np.concatenate([np.asarray(q) for q in parts])
+    if np.ptp(every, axis=0).max() > SIZE_RANGE[1]:
+        raise SceneError(f"{where}: the parts span {np.ptp(every, axis=0).max():.3f} m, more than {SIZE_RANGE[1]} m")
+    return tuple(parts)
 
 
 def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
@@ -233,6 +258,8 @@ def _shape(v: object, where: str, base_dir: Path) -> ShapeSpec:
             if raw not in ("up", "down"):
                 raise SceneError(f"{w}: expected \"up\" or \"down\", got {raw!r}")
             params[p] = raw
+        elif kind == "hulls":
+            params[p] = _hulls(raw, w)
         elif kind == "path":
             if not isinstance(raw, str) or not raw:
                 raise SceneError(f"{w}: expected a file path string, got {raw!r}")

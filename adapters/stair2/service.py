@@ -2,8 +2,10 @@
 
 Verbs: ``capture`` (a ToF depth frame + the robot's state), ``state``, ``execute`` (follow a planned trajectory
 to the grasp, close, lift 15 cm, hold, shake; report lifted/held), ``describe`` (the ``RobotDescription`` with
-its hash), ``reset`` (load a scene by name or as a JSON document). The simulator is not thread-safe: one lock
-serialises the verbs that touch it; ``describe`` and ``health`` never wait for it.
+its hash), ``reset`` (load a scene by name or as a JSON document), ``rehearse`` (try grasps on a simulated copy
+of the perceived object, ``rehearsal.py``; a private world, never the robot's own). The simulator is not
+thread-safe: one lock serialises the verbs that touch it, another the rehearsals; ``describe`` and ``health``
+never wait for them.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.robots import describe_entry
 from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
 
+from .rehearsal import Rehearsal, RehearsalConfig, RehearsalError
 from .robot import STAIR2
 from .scene import SceneError, list_scenes, load_scene, scene_from_dict
 from .trials import Grasp, JointTrajectory, TrialConfig, TrialError, run_trial
@@ -40,6 +43,7 @@ class SimAdapterConfig:
     scene: str = DEFAULT_SCENE
     seed: int = 0
     trial: TrialConfig = field(default_factory=TrialConfig)
+    rehearsal: RehearsalConfig = field(default_factory=RehearsalConfig)
 
 
 CONFIG = SimAdapterConfig
@@ -48,16 +52,23 @@ CONFIG = SimAdapterConfig
 class SimAdapter:
     """The simulated robot behind the adapter verbs."""
 
-    def __init__(self, scene: str = DEFAULT_SCENE, seed: int = 0, trial: TrialConfig = TrialConfig()) -> None:
+    def __init__(self, scene: str = DEFAULT_SCENE, seed: int = 0, trial: TrialConfig = TrialConfig(),
+                 rehearsal: RehearsalConfig = RehearsalConfig()) -> None:
+        from stairgrasp.services.robots import RobotCache
+
         self.entry = STAIR2
         self.description = describe_entry(STAIR2)
         self.trial = trial
         self.world = SimWorld.from_scene(scene, seed=seed)
         self.lock = threading.Lock()
         self.n_arm = len(STAIR2.arm_joints)
+        self.rehearsal = Rehearsal(self.world.scene.table, rehearsal)
+        self.rehearsal_lock = threading.Lock()
+        self._robots = RobotCache(builtin=lambda r: self.description if r == self.entry.name else None)
 
     def close(self) -> None:
         self.world.close()
+        self.rehearsal.close()
 
     def _state(self) -> p.RobotState:
         return p.RobotState(joint_names=list(self.entry.joint_names), q=np.asarray(self.world.state(), np.float64))
@@ -132,6 +143,37 @@ class SimAdapter:
                                  held=bool(result.held), message=message)
 
 
+    def rehearse(self, request: p.RehearseRequest, ctx: CallContext) -> p.Rehearsal:
+        """Each grasp's fast trial on a copy of the perceived target (``rehearsal.py``), from the planner's
+        approach chain (``approach_chain`` with the planning defaults; a grasp without one fails at
+        ``pregrasp`` as in the trials)."""
+        from stairgrasp.services.planning import PlanningConfig, approach_chain
+
+        q = np.asarray(request.q_arm, np.float64)
+        if q.shape[1] != self.n_arm:
+            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"q_arm must have {self.n_arm} columns (the arm "
+                                  f"joints {list(self.entry.arm_joints)}), got {q.shape[1]}", stage="rehearse")
+        model = self._robots.get(self.entry.name).model
+        cfg = PlanningConfig()
+        try:
+            grasps = []
+            for k in range(q.shape[0]):
+                chain = approach_chain(model, q[k], cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
+                grasps.append(Grasp(q[k], request.spread[k], float(request.opening[k]),
+                                    approach=np.zeros((0, self.n_arm)) if chain is None else chain))
+            with self.rehearsal_lock:
+                self.rehearsal.table = self.world.scene.table  # the workcell's table footprint (not its objects)
+                run = self.rehearsal.run(np.asarray(request.points, np.float64), np.asarray(request.plane.normal),
+                                         float(request.plane.offset), grasps, request.stop_at_first_held)
+        except (TrialError, RehearsalError) as e:
+            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"cannot rehearse: {e}", stage="rehearse") from None
+        held = [bool(r.held) for r in run.results]
+        ctx.log.text(f"rehearsal: {sum(held)} of {len(held)} held on a {run.mass:.3f} kg copy, {run.wall_s:.2f} s")
+        return p.Rehearsal(held=held, lifted=[bool(r.lifted) for r in run.results],
+                           failure=[r.failure or "" for r in run.results], mass=run.mass,
+                           message=f"{len(held)} of {q.shape[0]} tried in {run.wall_s:.2f} s")
+
+
 class _AdapterService(Service):
     """The adapter's Service, which also answers the robot-description key (DESIGN.md "Zenoh")."""
 
@@ -157,11 +199,11 @@ class _AdapterService(Service):
 
 def build(ctx: BuildContext, config: SimAdapterConfig = SimAdapterConfig()) -> Service:
     """The adapter service; its instance key is the robot's name whatever ``ctx.instance`` says."""
-    adapter = SimAdapter(config.scene, config.seed, config.trial)
+    adapter = SimAdapter(config.scene, config.seed, config.trial, config.rehearsal)
     verbs = [Verb("capture", p.CaptureRequest, adapter.capture), Verb("state", p.CaptureRequest, adapter.state),
              Verb("execute", p.ExecuteRequest, adapter.execute), Verb("describe", p.DescribeRequest,
                                                                       adapter.describe),
-             Verb("reset", p.ResetRequest, adapter.reset)]
+             Verb("reset", p.ResetRequest, adapter.reset), Verb("rehearse", p.RehearseRequest, adapter.rehearse)]
     return _AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
                            workers=max(2, ctx.node.workers), max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                            model_hashes={"robot": adapter.description.hash[:16]})

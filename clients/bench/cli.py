@@ -23,6 +23,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError("--trials must be at least 1")
     if args.jobs < 1:
         raise ValueError("--jobs must be at least 1")
+    if not 0 <= args.rehearse <= 64:
+        raise ValueError(f"--rehearse must be in [0, 64] (candidates a request rehearses), got {args.rehearse}")
     mine = {o.name for o in suite_options(args.suite)}
     params = []
     for flag, owners in _own_options().items():
@@ -33,7 +35,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             params.append((name, getattr(args, name)))
     options = BenchOptions(suite=args.suite, robot=args.robot, objects=args.objects, trials=args.trials,
                            seed=args.seed, strategy=args.strategy, json=args.json, jobs=args.jobs,
-                           out_dir=args.out, selection_model=args.selection_model, params=tuple(params))
+                           out_dir=args.out, selection_model=args.selection_model, rehearse=args.rehearse,
+                           params=tuple(params))
     result = run_suite(options)
     print(result.get("markdown", ""))
     return 0
@@ -55,6 +58,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="directory for the markdown table and the plot")
     p.add_argument("--selection-model", metavar="FILE",
                    help="score with this selection model file instead of the shipped one")
+    p.add_argument("--rehearse", type=int, default=0, metavar="K",
+                   help="each request rehearses its best K candidates on the adapter's copy of the perceived "
+                        "object before planning (the request's rehearse field; 0 = none, the server default)")
     own = p.add_argument_group("options of single suites", "each names its suites and their defaults")
     for flag, owners in _own_options().items():
         first = owners[0][1]

@@ -73,6 +73,7 @@ class BenchOptions:
     jobs: int = 1
     out_dir: str | None = None  # markdown + PNG go here (default: bench-results/<suite>)
     selection_model: str | None = None  # a selection model file instead of the shipped one
+    rehearse: int = 0  # the requests' ``rehearse`` (candidates tried on the perceived copy first)
     params: tuple[tuple[str, Any], ...] = ()  # the suite's own options (name, value); ``run_suite`` fills defaults
 
     def param(self, name: str) -> Any:
@@ -87,6 +88,8 @@ class BenchOptions:
             raise ValueError(f"trials must be at least 1, got {self.trials}")
         if self.jobs < 1:
             raise ValueError(f"jobs must be at least 1, got {self.jobs}")
+        if not 0 <= self.rehearse <= 64:
+            raise ValueError(f"rehearse must be in [0, 64], got {self.rehearse}")
         if self.strategy not in ("comparative", "orthogonal", "componentwise", "random"):
             raise ValueError(f"strategy {self.strategy!r}; allowed: comparative, orthogonal, componentwise, random")
 

@@ -90,11 +90,12 @@ class Trial:
 class BenchWorker:
     """Every service and the simulated robot on one embedded session (a context manager)."""
 
-    def __init__(self, robot: str = "stair2", selection_model: str | None = None) -> None:
+    def __init__(self, robot: str = "stair2", selection_model: str | None = None, rehearse: int = 0) -> None:
         if robot != "stair2":
             raise ValueError(f"the benchmark simulates robot 'stair2' only, got {robot!r}")
         self.robot = robot
         self.selection_model = selection_model
+        self.rehearse = rehearse
         self._stack = ExitStack()
 
     def __enter__(self) -> "BenchWorker":
@@ -138,7 +139,8 @@ class BenchWorker:
         t0 = time.perf_counter()
         try:
             result = self.client.grasp(strategy=trial.strategy, execute=True, timeout=REQUEST_TIMEOUT_S,
-                                       robot=self.robot, seed=seed, search_mode=trial.search_mode)
+                                       robot=self.robot, seed=seed, search_mode=trial.search_mode,
+                                       rehearse=self.rehearse)
         except GraspError as e:
             rec["failure"] = f"{e.stage or 'request'}: {e.code.value}"
             rec["failure_details"] = {k: v for k, v in e.details.items() if isinstance(v, (int, float, str, bool))}
@@ -152,6 +154,9 @@ class BenchWorker:
             rec["p_good"] = float(result.chosen.score)
         if result.funnel.stages:
             rec["candidates"] = int(result.funnel.stages[-1].count_out)
+        if self.rehearse:
+            rec["rehearsed"] = sum(r.rehearsed is not None for r in result.ranking)
+            rec["rehearsal_held"] = any(bool(r.rehearsed) for r in result.ranking)
         if not o.planned:
             rec["failure"] = "plan: unplanned (time budget)"
         elif not o.held:
@@ -277,10 +282,11 @@ class Progress:
         self.stream.flush()
 
 
-def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, outbox: Any) -> None:
+def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, outbox: Any,
+                 rehearse: int = 0) -> None:
     logging.basicConfig(level=logging.WARNING)
     try:
-        with BenchWorker(robot, selection_model) as worker:
+        with BenchWorker(robot, selection_model, rehearse) as worker:
             for t in trials:
                 outbox.put(("ok", worker.run(t)))
     except BaseException:
@@ -288,9 +294,9 @@ def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, o
 
 
 def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", selection_model: str | None = None,
-               label: str = "bench", progress: bool = True) -> list[dict[str, Any]]:
+               label: str = "bench", progress: bool = True, rehearse: int = 0) -> list[dict[str, Any]]:
     """Run trials on ``jobs`` workers (spawned processes; in this process when ``jobs == 1``); the records in
-    trial-index order."""
+    trial-index order. ``rehearse``: every request's ``rehearse`` field."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     indices = [t.index for t in trials]
@@ -299,7 +305,7 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     bar = Progress(label, len(trials)) if progress else None
     records: list[dict[str, Any]] = []
     if jobs == 1 or len(trials) <= 1:
-        with BenchWorker(robot, selection_model) as worker:
+        with BenchWorker(robot, selection_model, rehearse) as worker:
             for t in trials:
                 records.append(worker.run(t))
                 if bar:
@@ -308,7 +314,8 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     ctx = multiprocessing.get_context("spawn")
     inbox = ctx.Queue()
     shards = [[t for k, t in enumerate(trials) if k % jobs == w] for w in range(min(jobs, len(trials)))]
-    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox), daemon=True) for s in shards]
+    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox, rehearse),
+                             daemon=True) for s in shards]
     for pr in procs:
         pr.start()
     try:

@@ -1,8 +1,10 @@
 """The path of one grasp request (DESIGN.md "The path of one request"), over the services' verbs.
 
 capture (or the client's cloud) -> perceive -> search (``expand``, or ``propose`` for seed 002's strategies)
--> selection's ranking (``score``: the model, or the random baseline) or the proposal's own order -> plan
-(falls back down the ranking) -> execute (optional). Each stage's failure is a typed error naming the stage;
+-> selection's ranking (``score``: the model, or the random baseline) or the proposal's own order ->
+rehearse (optional: the request's ``rehearse`` best candidates of the target tried on the adapter's simulated
+copy of the perceived object; the first that holds there goes first) -> plan (falls back down the ranking) ->
+execute (optional). Each stage's failure is a typed error naming the stage;
 the time budget bounds the whole request; progress is published after every stage; a cancel stops the
 request at the next stage boundary.
 """
@@ -28,7 +30,7 @@ __all__ = ["PipelineConfig", "Pipeline", "RequestState"]
 
 log = logging.getLogger(__name__)
 
-STAGES = ("capture", "perceive", "search", "score", "plan", "execute")
+STAGES = ("capture", "perceive", "search", "score", "rehearse", "plan", "execute")
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,16 @@ class Pipeline:
             p_good = np.linspace(1.0, 0.5, n) if n > 1 else np.ones(1)
         progress("score", 0.6, f"best P(good) {p_good[order[0]]:.2f}")
 
+        # rehearse (optional)
+        rehearsed: dict[int, bool] = {}
+        if request.rehearse > 0:
+            left = self._check(state, budget, "rehearse")
+            order, rehearsed = self._rehearse(request, robot, scene, candidates, order, adapter_live, left, state,
+                                              timed)
+            held = [i for i, h in rehearsed.items() if h]
+            progress("rehearse", 0.65, f"{len(rehearsed)} candidates rehearsed on the perceived copy: "
+                     + (f"candidate {held[0]} held, ranked first" if held else "none held, ranking kept"))
+
         # plan
         left = self._check(state, budget, "plan")
         if start is None:
@@ -198,7 +210,8 @@ class Pipeline:
             return p.GraspResult(
                 request_id=state.request_id, robot=robot, strategy=request.strategy,
                 chosen=candidate_at(candidates, best, float(p_good[best])),
-                ranking=[p.RankedCandidate(index=int(i), score=float(np.clip(p_good[i], 0, 1)))
+                ranking=[p.RankedCandidate(index=int(i), score=float(np.clip(p_good[i], 0, 1)),
+                                           rehearsed=rehearsed.get(int(i)))
                          for i in order[:self.config.ranking_reported]],
                 trajectory=None, funnel=candidates.funnel, stage_ms=stage_ms, outcome=p.Outcome(planned=False),
                 recording_id=state.request_id, message=f"time budget ran out while planning: {e.message}"[:4000])
@@ -206,7 +219,7 @@ class Pipeline:
                  f"{plan.trajectory.times[-1]:.1f} s long")
 
         chosen = candidate_at(candidates, plan.chosen, float(p_good[plan.chosen]))
-        ranking = _ranking(order, p_good, plan, self.config.ranking_reported)
+        ranking = _ranking(order, p_good, plan, self.config.ranking_reported, rehearsed)
 
         # execute
         outcome = p.Outcome(planned=True)
@@ -240,6 +253,42 @@ class Pipeline:
                              ranking=ranking, trajectory=plan.trajectory, funnel=candidates.funnel,
                              stage_ms=stage_ms, outcome=outcome, recording_id=state.request_id, message=message)
 
+    def _rehearse(self, request: p.GraspRequest, robot: str, scene: p.Scene, candidates: p.Candidates,
+                  order: np.ndarray, adapter_live: bool, left: float, state: RequestState,
+                  timed: Callable[[str, Callable[[], p.WireModel]], p.WireModel]) -> tuple[np.ndarray, dict[int, bool]]:
+        """The ranking with the first candidate that held on the adapter's copy of the target moved to the
+        front, and {candidate: held} of those rehearsed (the best ``request.rehearse`` of the target segment,
+        in ranking order, until one holds)."""
+        if not adapter_live:
+            raise p.ProtocolError(p.ErrorCode.UNAVAILABLE, f"rehearsal runs on the robot's adapter and none is "
+                                  f"live for {robot!r}; send rehearse=0", stage="rehearse")
+        if scene.plane is None:
+            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, "rehearsal needs the support plane under the object "
+                                  "and perception found none", stage="rehearse")
+        seg = _target_segment(scene, candidates, order)
+        if seg is None:
+            return order, {}
+        src = np.asarray(candidates.source_point, np.int64)[order]
+        ok = (src >= 0) & (src < scene.grasp_segments.shape[0])
+        seg_of = np.full(order.shape[0], -1, np.int64)
+        seg_of[ok] = np.asarray(scene.grasp_segments, np.int64)[src[ok]]
+        chosen = order[seg_of == seg][: request.rehearse]
+        points = np.asarray(scene.cloud.points)[np.asarray(scene.labels) == seg]
+        if points.shape[0] < 4:
+            return order, {}
+        n_arm = len(self.robots.description(robot).arm_joints)
+        rehearse = p.RehearseRequest(points=points, plane=scene.plane,
+                                     q_arm=np.asarray(candidates.q, np.float64)[chosen, :n_arm],
+                                     spread=[candidates.spreads[int(candidates.spread[i])] for i in chosen],
+                                     opening=np.asarray(candidates.opening, np.float32)[chosen])
+        report = timed("rehearse", lambda: self._call("adapter", "rehearse", rehearse, left, state, p.Rehearsal,
+                                                      "rehearse", instance=robot))
+        rehearsed = {int(chosen[k]): bool(h) for k, h in enumerate(report.held)}
+        first = next((i for i, h in rehearsed.items() if h), None)
+        if first is not None:
+            order = np.concatenate([[first], order[order != first]]).astype(order.dtype)
+        return order, rehearsed
+
     def _home_state(self, robot: str, candidates: p.Candidates) -> p.RobotState:
         """No adapter: plan from the robot's home pose (hand open), from its description."""
         try:
@@ -269,8 +318,10 @@ def _target_segment(scene: p.Scene, candidates: p.Candidates, order: np.ndarray)
     return None
 
 
-def _ranking(order: np.ndarray, p_good: np.ndarray, plan: p.Plan, limit: int) -> list[p.RankedCandidate]:
+def _ranking(order: np.ndarray, p_good: np.ndarray, plan: p.Plan, limit: int,
+             rehearsed: dict[int, bool]) -> list[p.RankedCandidate]:
     status = {t.index: t.status for t in plan.tried}
     status[plan.chosen] = "chosen"
     return [p.RankedCandidate(index=int(i), score=float(min(1.0, max(0.0, p_good[i]))),
-                              status=status.get(int(i), "not_tried")) for i in order[:limit]]
+                              status=status.get(int(i), "not_tried"), rehearsed=rehearsed.get(int(i)))
+            for i in order[:limit]]

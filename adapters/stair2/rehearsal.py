@@ -1,0 +1,163 @@
+"""Rehearsal: grasps tried on a simulated copy of the perceived object before the robot commits to one.
+
+The copy is built from what the camera saw and nothing else: the target segment's points (as they travel on
+the wire), the perceived support plane, and assumed material values. It never reads the simulated world's
+objects, so it is the same for the simulated robot and for a real one (the real WAM's adapter can run it on
+the same MJCF).
+
+The perceived object (``perceived_object``) is the convex hull of the segment's points and of their
+projections onto the support plane: a *column hull*, the object as seen from above extruded down to the
+table, because the camera sees the top and the near side and nothing of the far side or below. It is a solid
+of ``RehearsalConfig.density`` (500 kg/m^3: between the bench's cardboard and foam and its plastic and fruit)
+with ``RehearsalConfig.friction`` 0.6 (below most real pairs: a grasp that holds at 0.6 is not one that
+needs luck). Rigid contact. Concavities (a helmet's inside, an L's corner, a coil's hole) are filled, so a
+grasp that needs them fails in the rehearsal; what the rehearsal accepts holds on the real object 89% of the
+time in the measurement of docs/results.md ("rehearsal").
+
+Each grasp runs as the simulated robot's fast trial (``trials.run_trial``: the arm placed at the pre-grasp,
+the guarded approach along the planner's approach chain, close, lift 15 cm, hold, shake), in a world of the
+robot, a table at the plane's height under the adapter's known table footprint, and the copy. The approach
+chain is the planner's (``services.planning.approach_chain`` with the planning defaults), so no IK is solved
+that planning would not solve.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stairgrasp.services.validation import require_positive
+
+from .scene import ObjectSpec, Placement, Pose2D, Scene, Table
+from .objects import ShapeSpec, hull_volume
+from .trials import Grasp, TrialConfig, TrialResult, run_trial
+from .world import SimWorld
+
+__all__ = ["Rehearsal", "RehearsalConfig", "RehearsalError", "RehearsalRun", "perceived_object"]
+
+log = logging.getLogger(__name__)
+
+
+class RehearsalError(ValueError):
+    """The rehearsal's inputs cannot make an object (too few points, a flat segment, no plane below it)."""
+
+
+@dataclass(frozen=True)
+class RehearsalConfig:
+    """How the perceived copy is made and tried.
+
+    Attributes:
+        density: the copy's assumed density [kg/m^3].
+        friction: the copy's sliding friction (the hand's pad friction stays robot.xml's).
+        max_points: the segment's points used for the hull, subsampled evenly [count].
+        min_height: a segment lower than this above the plane gives no copy [m].
+        trial: the trial's settings (the simulated robot's fast trial).
+    """
+
+    density: float = 500.0
+    friction: float = 0.6
+    max_points: int = 4096
+    min_height: float = 0.005
+    trial: TrialConfig = field(default_factory=TrialConfig)
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("density", "friction", "max_points", "min_height"), RehearsalError)
+        if self.friction > 1.0:
+            raise RehearsalError(f"friction must be <= 1.0 (DESIGN.md), got {self.friction}")
+
+
+def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset: float,
+                     config: RehearsalConfig = RehearsalConfig()) -> tuple[ObjectSpec, float]:
+    """The column hull of ``points`` (N, 3) [m, world] down to the plane ``n . p = offset`` (n up, the wire's ``Plane``), as a scene
+    object at its place, and the plane's height under it [m]. Raises ``RehearsalError``."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if P.shape[0] < 4:
+        raise RehearsalError(f"the target has {P.shape[0]} points; a copy needs at least 4")
+    if P.shape[0] > config.max_points:
+        P = P[np.linspace(0, P.shape[0] - 1, config.max_points).round().astype(np.intp)]
+    n = np.asarray(plane_normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    if n[2] < 0.5:
+        raise RehearsalError(f"the support plane's normal {n.round(3).tolist()} is not up")
+    xy = P[:, :2].mean(axis=0)
+    table_z = float((plane_offset - n[0] * xy[0] - n[1] * xy[1]) / n[2])
+    height = float(P[:, 2].max() - table_z)
+    if height < config.min_height:
+        raise RehearsalError(f"the target rises {1e3 * height:.1f} mm above the plane; at least "
+                             f"{1e3 * config.min_height:.0f} mm gives a copy")
+    Q = np.vstack([P, np.column_stack([P[:, :2], np.full(P.shape[0], table_z)])])
+    Q[:, 2] = np.maximum(Q[:, 2], table_z)  # points under the plane (noise) rest on it
+    if hull_volume(Q) < 1e-9:
+        raise RehearsalError("the target's points span no volume")
+    from scipy.spatial import ConvexHull
+
+    V = Q[ConvexHull(Q).vertices]
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    centre = (lo[:2] + hi[:2]) / 2.0
+    local = V - np.array([centre[0], centre[1], table_z])
+    shape = ShapeSpec("hulls", (("parts", (tuple(tuple(float(c) for c in row) for row in local),)),))
+    obj = ObjectSpec(name="perceived", shape=shape, density=config.density, friction=config.friction,
+                     pose=Pose2D(float(centre[0]), float(centre[1]), 0.0), rgba=(0.5, 0.8, 0.5, 1.0))
+    return obj, table_z
+
+
+@dataclass(frozen=True)
+class RehearsalRun:
+    """What one rehearsal tried: each grasp's trial (in order; fewer than given when it stopped at the first
+    that held), the copy's mass [kg] and the wall time [s]."""
+
+    results: tuple[TrialResult, ...]
+    mass: float
+    wall_s: float
+
+
+class Rehearsal:
+    """Tries grasps on perceived copies, in a private world (never the adapter's own). Not thread-safe."""
+
+    def __init__(self, table: Table, config: RehearsalConfig = RehearsalConfig()) -> None:
+        self.table = table
+        self.config = config
+        self._world: SimWorld | None = None
+
+    def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
+            self._world = None
+
+    def scene(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float) -> Scene:
+        """The rehearsal's scene: the table footprint at the perceived plane's height, the perceived copy."""
+        obj, table_z = perceived_object(points, plane_normal, plane_offset, self.config)
+        table = replace(self.table, height=float(np.clip(table_z, 0.1, 2.0)))
+        if not table.contains(np.array([obj.pose.x, obj.pose.y])).all():  # type: ignore[union-attr]
+            raise RehearsalError(f"the target at ({obj.pose.x:.2f}, {obj.pose.y:.2f}) m is not over the "  # type: ignore[union-attr]
+                                 f"table top {table.size} centred at {table.center}")
+        c, s = np.asarray(table.center), np.asarray(table.size) / 2.0
+        region = Placement(x_range=(c[0] - s[0], c[0] + s[0]), y_range=(c[1] - s[1], c[1] + s[1]))
+        return Scene(name="rehearsal", table=table, placement=region, objects=(obj,))
+
+    def run(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float, grasps: Sequence[Grasp],
+            stop_at_first_held: bool = True) -> RehearsalRun:
+        """Each grasp's fast trial on the copy of ``points``, in order, from the same reset; stops after the
+        first that holds when ``stop_at_first_held``. Raises ``RehearsalError``."""
+        t0 = time.perf_counter()
+        scene = self.scene(points, plane_normal, plane_offset)
+        if self._world is None:
+            self._world = SimWorld.from_scene(scene, seed=0)
+        results: list[TrialResult] = []
+        for grasp in grasps:
+            self._world.reset(scene, seed=0)
+            r = run_trial(self._world, grasp, self.config.trial, fast=True)
+            results.append(r)
+            if r.held and stop_at_first_held:
+                break
+        mass = float(self._world.model.body_mass[self._world._obj_body[0]])
+        wall = time.perf_counter() - t0
+        log.info("rehearsal: %d of %d grasps tried, %d held, copy %.3f kg, %.2f s", len(results), len(grasps),
+                 sum(r.held for r in results), mass, wall)
+        return RehearsalRun(tuple(results), mass, wall)
+
