@@ -57,7 +57,10 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from stairgrasp.clients.demo import DEFAULT_SCENE, run_demo
 
-    return run_demo(scene=args.scene or DEFAULT_SCENE, record=args.record, seed=args.seed, strategy=args.strategy)
+    if not 0 <= args.rehearse <= 64:
+        raise ValueError(f"--rehearse must be in [0, 64] (candidates to rehearse), got {args.rehearse}")
+    return run_demo(scene=args.scene or DEFAULT_SCENE, record=args.record, seed=args.seed, strategy=args.strategy,
+                    rehearse=args.rehearse)
 
 
 def _add_network(p: argparse.ArgumentParser, listen: bool = True) -> None:
@@ -82,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="scene placement and planner seed")
     p.add_argument("--strategy", default="comparative",
                    choices=["comparative", "orthogonal", "componentwise", "random"], help="grasp strategy")
+    p.add_argument("--rehearse", type=int, default=0, metavar="K",
+                   help="rehearse the best K candidates on a simulated copy of the perceived object first")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("serve", help="serve services over Zenoh", description="Start the named services "

@@ -67,6 +67,11 @@ def summary(result: p.GraspResult, record: Path | None) -> str:
         lines.append(f"  chosen: rank {rank + 1 if rank is not None else '?'} of {len(result.ranking)} shown, "
                      f"P(good) = {c.score:.2f}, spread {c.spread}, opening {c.opening:.1f}, "
                      f"standoff {1e3 * c.standoff:.0f} mm, palm at ({pos}) m")
+        rehearsed = [r for r in result.ranking if r.rehearsed is not None]
+        if rehearsed:
+            held = [r.index for r in rehearsed if r.rehearsed]
+            lines.append(f"  rehearsed: {len(rehearsed)} candidates on the perceived copy; "
+                         + (f"candidate {held[0]} held there and was planned first" if held else "none held there"))
         tried = sum(1 for r in result.ranking if r.status != "not_tried")
         lines.append(f"  planned: {result.outcome.planned} after {tried} tried; "
                      f"trajectory {result.trajectory.times[-1]:.1f} s" if result.trajectory else
@@ -82,7 +87,7 @@ def summary(result: p.GraspResult, record: Path | None) -> str:
 
 
 def run_demo(scene: str = DEFAULT_SCENE, record: str | None = None, seed: int = 0, strategy: str = "comparative",
-             out: Any = sys.stdout) -> int:
+             out: Any = sys.stdout, rehearse: int = 0) -> int:
     """Plan and execute one grasp in simulation; 0 when the object is held."""
     record_dir = Path(record) if record else None
     config = NodeConfig(mode="embedded", workers=2)
@@ -94,7 +99,7 @@ def run_demo(scene: str = DEFAULT_SCENE, record: str | None = None, seed: int = 
             progress = _ProgressLine(out)
             try:
                 result = client.grasp(strategy=strategy, execute=True, timeout=60.0, on_progress=progress,
-                                      robot="stair2", seed=seed)
+                                      robot="stair2", seed=seed, rehearse=rehearse)
             except GraspError as e:
                 progress.done()
                 print(f"no grasp: {e.code.value} at {e.stage}: {e.message}", file=out)

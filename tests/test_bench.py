@@ -131,6 +131,26 @@ def test_single_on_a_folder_of_meshes(tmp_path: Path) -> None:
     assert list(result["per_object"]) == ["brick"]
 
 
+def test_single_with_rehearsal_from_the_command_line(tmp_path: Path) -> None:
+    """``--rehearse K`` as a user types it: every request rehearses, the table reports how the copy fared."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", "single", "--trials", "2",
+                          "--seed", "4", "--rehearse", "3", "--pad-friction", "0", "--json", str(tmp_path / "s.json"),
+                          "--out", str(tmp_path / "s")], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    result = json.loads((tmp_path / "s.json").read_text())
+    for r in result["records"]:
+        assert 1 <= r["rehearsed"] <= 3 and "rehearse" in r["stage_ms"]
+    summary = result["rehearsal"]
+    assert summary["copy_held"] == sum(bool(r["rehearsal_held"]) for r in result["records"])
+    assert "Rehearsal (`--rehearse 3`)" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", "single", "--rehearse", "65"],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "--rehearse must be in [0, 64]" in bad.stderr
+
+
 def test_clutter_end_to_end(tmp_path: Path) -> None:
     result = _run("clutter", tmp_path, trials=1, seed=1)
     (clutter,) = [r for r in result["records"] if r["tags"]["part"] == "clutter"]
@@ -188,6 +208,8 @@ def test_options_are_validated() -> None:
         BenchOptions(suite="single", trials=0)
     with pytest.raises(ValueError, match="jobs"):
         BenchOptions(suite="single", jobs=0)
+    with pytest.raises(ValueError, match="rehearse"):
+        BenchOptions(suite="single", rehearse=-1)
     with pytest.raises(ValueError, match="unknown suite"):
         run_suite(BenchOptions(suite="nope"))
 

@@ -42,6 +42,10 @@ def test_every_service_in_its_own_process(procs, router):
         wait_for_services(client.caller, tuple(DEFAULT_SERVICES), timeout=180)
         reply = _request(router)
         assert reply["outcome"]["planned"] is True and reply["robot"] == "stair2"
+        # a rehearsed request, as a user types it: the coordinator asks the adapter's process to rehearse
+        rehearsed = _request(router, "--rehearse", "2")
+        assert rehearsed["outcome"]["planned"] is True and rehearsed["stage_ms"]["rehearse"] > 0
+        assert 1 <= sum(r["rehearsed"] is not None for r in rehearsed["ranking"]) <= 2
 
         procs.start("serve", "search", "--connect", router, "--instance", "search-2")
         end = time.monotonic() + 120

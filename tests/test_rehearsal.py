@@ -55,6 +55,35 @@ def test_the_copy_is_the_column_hull_of_the_points_down_to_the_plane():
     assert z == pytest.approx(0.85, abs=2e-3)
 
 
+def test_the_columns_copy_keeps_the_hole_of_a_ring_and_the_hull_fills_it():
+    r = np.random.default_rng(1)
+    a = r.uniform(0, 2 * np.pi, 3000)
+    rad = r.uniform(0.12, 0.16, 3000)
+    ring = np.column_stack([0.6 + rad * np.cos(a), rad * np.sin(a), 0.75 + r.uniform(0.03, 0.04, 3000)])
+
+    def covers(obj, xy):
+        parts = [np.asarray(v) + [obj.pose.x, obj.pose.y, 0.0] for v in obj.shape.get("parts")]
+        return any(np.all(v[:, :2].min(0) <= xy) and np.all(xy <= v[:, :2].max(0)) for v in parts)
+
+    hull, _ = perceived_object(ring, UP, 0.75, RehearsalConfig(model="hull"))
+    cols, _ = perceived_object(ring, UP, 0.75, RehearsalConfig(model="columns"))
+    centre, on_ring = np.array([0.6, 0.0]), np.array([0.6 + 0.14, 0.0])
+    assert covers(cols, on_ring) and not covers(cols, centre)
+    assert len(hull.shape.get("parts")) == 1 and covers(hull, centre)
+    tops = [np.asarray(v)[:, 2].max() for v in cols.shape.get("parts")]
+    assert 0.03 <= min(tops) and max(tops) <= 0.04 + 1e-9
+
+
+def test_a_copy_heavier_than_the_mass_prior_is_made_lighter():
+    big = _box_points(size=(0.3, 0.3, 0.2), n=2000)
+    scene = Rehearsal(load_scene("table_box").table, RehearsalConfig(max_mass=1.0)).scene(big, UP, 0.75)
+    with SimWorld.from_scene(scene, seed=0) as world:
+        assert world.model.body_mass[world._obj_body[0]] == pytest.approx(1.0, rel=1e-3)
+    small = Rehearsal(load_scene("table_box").table).scene(_box_points(), UP, 0.75)
+    with SimWorld.from_scene(small, seed=0) as world:  # 6 x 10 x 12 cm at 500 kg/m^3: 0.36 kg, under the prior
+        assert world.model.body_mass[world._obj_body[0]] == pytest.approx(500 * 0.06 * 0.10 * 0.12, rel=0.08)
+
+
 @pytest.mark.parametrize("points, normal, match", [
     (np.zeros((3, 3)), UP, "at least 4"),
     (np.column_stack([np.random.default_rng(0).uniform(0.5, 0.6, (50, 2)), np.full(50, 0.751)]), UP, "rises"),
@@ -66,9 +95,11 @@ def test_a_copy_that_cannot_be_made_is_a_clear_error(points, normal, match):
         perceived_object(points, normal, 0.75)
 
 
-def test_rehearsal_config_refuses_dishonest_friction():
+def test_rehearsal_config_refuses_dishonest_friction_and_unknown_models():
     with pytest.raises(RehearsalError, match="friction"):
         RehearsalConfig(friction=1.2)
+    with pytest.raises(RehearsalError, match="model"):
+        RehearsalConfig(model="voxels")
 
 
 def test_the_scene_format_takes_inline_convex_parts():

@@ -5,20 +5,27 @@ the wire), the perceived support plane, and assumed material values. It never re
 objects, so it is the same for the simulated robot and for a real one (the real WAM's adapter can run it on
 the same MJCF).
 
-The perceived object (``perceived_object``) is the convex hull of the segment's points and of their
-projections onto the support plane: a *column hull*, the object as seen from above extruded down to the
-table, because the camera sees the top and the near side and nothing of the far side or below. It is a solid
-of ``RehearsalConfig.density`` (500 kg/m^3: between the bench's cardboard and foam and its plastic and fruit)
-with ``RehearsalConfig.friction`` 0.6 (below most real pairs: a grasp that holds at 0.6 is not one that
-needs luck). Rigid contact. Concavities (a helmet's inside, an L's corner, a coil's hole) are filled, so a
-grasp that needs them fails in the rehearsal; what the rehearsal accepts holds on the real object 89% of the
-time in the measurement of docs/results.md ("rehearsal").
+The perceived object (``perceived_object``, ``RehearsalConfig.model``):
+
+- ``hull`` (the default): the convex hull of the segment's points and of their projections onto the support
+  plane, a *column hull*: the object as seen from above extruded down to the table, because the camera sees
+  the top and the near side and nothing of the far side or below. Concavities (a helmet's inside, an L's
+  corner, a coil's hole) are filled, so a grasp that needs them fails in the rehearsal.
+- ``columns``: a height map of boxes on ``cell`` (1.5 cm) cells, each as high as the highest point in it,
+  one-cell gaps closed: it keeps holes and inside corners but not the far side. Measured on the single suite
+  it held fewer objects than ``hull`` (docs/results.md "rehearsal"), so it is not the default.
+
+Either is a rigid solid of ``density`` (500 kg/m^3: between the bench's cardboard and foam and its plastic and
+fruit), at most ``max_mass`` (1 kg: a mass prior; a larger copy is made lighter, as the household objects the
+hand is for are), with sliding friction ``friction`` 0.6 (below most real pairs). The hand's pad friction is
+the robot description's.
 
 Each grasp runs as the simulated robot's fast trial (``trials.run_trial``: the arm placed at the pre-grasp,
-the guarded approach along the planner's approach chain, close, lift 15 cm, hold, shake), in a world of the
-robot, a table at the plane's height under the adapter's known table footprint, and the copy. The approach
-chain is the planner's (``services.planning.approach_chain`` with the planning defaults), so no IK is solved
-that planning would not solve.
+the guarded approach along the planner's approach chain, close, lift 15 cm, hold, shake) but held 2 s after
+the lift as the full trial is (the fast trial's 0.3 s let slow slips through), in a world of the robot, a
+table at the plane's height under the adapter's known table footprint, and the copy. The approach chain is
+the planner's (``services.planning.approach_chain`` with the planning defaults), so no IK is solved that
+planning would not solve.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import numpy as np
 
 from stairgrasp.services.validation import require_positive
 
-from .scene import ObjectSpec, Placement, Pose2D, Scene, Table
+from .scene import DENSITY_RANGE, ObjectSpec, Placement, Pose2D, Scene, Table
 from .objects import ShapeSpec, hull_volume
 from .trials import Grasp, TrialConfig, TrialResult, run_trial
 from .world import SimWorld
@@ -55,17 +62,26 @@ class RehearsalConfig:
         friction: the copy's sliding friction (the hand's pad friction stays robot.xml's).
         max_points: the segment's points used for the hull, subsampled evenly [count].
         min_height: a segment lower than this above the plane gives no copy [m].
-        trial: the trial's settings (the simulated robot's fast trial).
+        max_mass: the copy's mass prior: a copy heavier than this at ``density`` gets a lower density [kg].
+        model: ``hull`` or ``columns`` (the module docstring).
+        cell: the ``columns`` model's grid cell [m].
+        trial: the trial's settings (the fast trial, held ``hold_s`` after the lift as a full trial is).
     """
 
-    density: float = 500.0
-    friction: float = 0.6
+    density: float = 800.0
+    friction: float = 0.5
     max_points: int = 4096
     min_height: float = 0.005
-    trial: TrialConfig = field(default_factory=TrialConfig)
+    max_mass: float = 1.0
+    model: str = "hull"
+    cell: float = 0.015
+    trial: TrialConfig = field(default_factory=lambda: TrialConfig(fast_hold_s=TrialConfig().hold_s))
 
     def __post_init__(self) -> None:
-        require_positive(self, ("density", "friction", "max_points", "min_height"), RehearsalError)
+        require_positive(self, ("density", "friction", "max_points", "min_height", "cell", "max_mass"),
+                         RehearsalError)
+        if self.model not in ("hull", "columns"):
+            raise RehearsalError(f"model must be 'hull' or 'columns', got {self.model!r}")
         if self.friction > 1.0:
             raise RehearsalError(f"friction must be <= 1.0 (DESIGN.md), got {self.friction}")
 
@@ -90,6 +106,8 @@ def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset:
     if height < config.min_height:
         raise RehearsalError(f"the target rises {1e3 * height:.1f} mm above the plane; at least "
                              f"{1e3 * config.min_height:.0f} mm gives a copy")
+    if config.model == "columns":
+        return _columns(P, table_z, config), table_z
     Q = np.vstack([P, np.column_stack([P[:, :2], np.full(P.shape[0], table_z)])])
     Q[:, 2] = np.maximum(Q[:, 2], table_z)  # points under the plane (noise) rest on it
     if hull_volume(Q) < 1e-9:
@@ -104,6 +122,47 @@ def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset:
     obj = ObjectSpec(name="perceived", shape=shape, density=config.density, friction=config.friction,
                      pose=Pose2D(float(centre[0]), float(centre[1]), 0.0), rgba=(0.5, 0.8, 0.5, 1.0))
     return obj, table_z
+
+
+def _columns(P: np.ndarray, table_z: float, config: RehearsalConfig) -> ObjectSpec:
+    """The height map of ``P`` on a ``config.cell`` grid (each cell the highest point in it; one-cell gaps
+    closed), as boxes standing on the plane, runs of cells along x of about one height merged."""
+    from scipy import ndimage
+
+    c = config.cell
+    lo = P[:, :2].min(axis=0)
+    ij = np.floor((P[:, :2] - lo) / c).astype(np.intp)
+    shape = tuple(ij.max(axis=0) + 1)
+    height = np.zeros(shape)
+    np.maximum.at(height, (ij[:, 0], ij[:, 1]), P[:, 2] - table_z)
+    occupied = height > config.min_height
+    closed = ndimage.binary_closing(np.pad(occupied, 1), structure=np.ones((3, 3)))[1:-1, 1:-1]
+    filled = ndimage.grey_dilation(height, size=(3, 3))
+    height = np.where(occupied, height, np.where(closed, filled, 0.0))
+    parts = []
+    for i in range(shape[0]):
+        j = 0
+        while j < shape[1]:
+            if height[i, j] <= config.min_height:
+                j += 1
+                continue
+            k = j + 1
+            while k < shape[1] and height[i, k] > config.min_height and abs(height[i, k] - height[i, j]) < 0.005:
+                k += 1
+            h = float(height[i, j:k].max())
+            x0, x1 = lo[0] + i * c, lo[0] + (i + 1) * c
+            y0, y1 = lo[1] + j * c, lo[1] + k * c
+            parts.append(np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (0.0, h)]))
+            j = k
+    if not parts:
+        raise RehearsalError("the target's height map has no cell above the plane")
+    V = np.concatenate(parts)
+    centre = (V[:, :2].min(axis=0) + V[:, :2].max(axis=0)) / 2.0
+    local = tuple(tuple(tuple(float(v) for v in row) for row in part - [centre[0], centre[1], 0.0])
+                  for part in parts)
+    return ObjectSpec(name="perceived", shape=ShapeSpec("hulls", (("parts", local),)), density=config.density,
+                      friction=config.friction, pose=Pose2D(float(centre[0]), float(centre[1]), 0.0),
+                      rgba=(0.5, 0.8, 0.5, 1.0))
 
 
 @dataclass(frozen=True)
@@ -132,6 +191,9 @@ class Rehearsal:
     def scene(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float) -> Scene:
         """The rehearsal's scene: the table footprint at the perceived plane's height, the perceived copy."""
         obj, table_z = perceived_object(points, plane_normal, plane_offset, self.config)
+        volume = sum(hull_volume(np.asarray(v)) for v in obj.shape.get("parts"))  # type: ignore[union-attr]
+        if volume * obj.density > self.config.max_mass:  # the mass prior: no heavier than max_mass
+            obj = replace(obj, density=max(DENSITY_RANGE[0], self.config.max_mass / volume))
         table = replace(self.table, height=float(np.clip(table_z, 0.1, 2.0)))
         if not table.contains(np.array([obj.pose.x, obj.pose.y])).all():  # type: ignore[union-attr]
             raise RehearsalError(f"the target at ({obj.pose.x:.2f}, {obj.pose.y:.2f}) m is not over the "  # type: ignore[union-attr]

@@ -13,6 +13,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .common import BenchOptions, SuiteOption
 from ..catalogue import SINGLE_CLASSES, single_scene
 from .report import base_result, group_rates, pct, write_outputs
@@ -62,6 +64,19 @@ def trials_for(options: BenchOptions, suite: str = "single") -> list[Trial]:
             scene, tags = scene_from_dict(single_scene(cls, rng)), (("class", cls.name), ("size", cls.size))
         trials.append(Trial(i, scene, world_seed, request_seed, strategy=options.strategy, tags=tags))
     return trials
+
+
+def rehearsal_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """How the rehearsal's verdicts fared: requests where a candidate held on the copy (``copy_held``), the
+    share of those that held on the object (``precision``, None when none), how many held without one, the
+    rehearse stage's p50 [ms] and the mean number of candidates tried."""
+    with_copy = [r for r in records if r.get("rehearsal_held")]
+    times = [r["stage_ms"]["rehearse"] for r in records if "rehearse" in r.get("stage_ms", {})]
+    return {"copy_held": len(with_copy),
+            "precision": sum(bool(r["held"]) for r in with_copy) / len(with_copy) if with_copy else None,
+            "held_without": sum(bool(r["held"]) for r in records if not r.get("rehearsal_held")),
+            "p50_ms": float(np.median(times)) if times else 0.0,
+            "mean_rehearsed": float(np.mean([r.get("rehearsed") or 0 for r in records])) if records else 0.0}
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
@@ -117,6 +132,13 @@ def run(options: BenchOptions) -> dict[str, Any]:
           f" Failures by stage: "
           f"{fails or 'none'}. Request wall time incl. execution: p50 {lat['p50']:.0f} ms, p90 {lat['p90']:.0f} ms."
           "\nGoal on this simulator: held >= 90%.\n")
+    if options.rehearse:
+        result["rehearsal"] = rehearsal_summary(records)
+        r = result["rehearsal"]
+        md += (f"\nRehearsal (`--rehearse {options.rehearse}`): a candidate held on the perceived copy in "
+               f"{r['copy_held']} of {len(records)} requests, and {pct(r['precision'])} of those held on the object "
+               f"({r['held_without']} of the {len(records) - r['copy_held']} others held); rehearse stage p50 "
+               f"{r['p50_ms']:.0f} ms, {r['mean_rehearsed']:.1f} candidates tried a request.\n")
     result.update(per_object=per_class, per_class=per_class, per_size=per_size, records=records,
                   records_pad=records_pad, markdown=md)
     series = {"held": {c: g["success_rate"] for c, g in per_class.items()}}
