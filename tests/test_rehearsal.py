@@ -80,8 +80,10 @@ def test_a_copy_heavier_than_the_mass_prior_is_made_lighter():
     with SimWorld.from_scene(scene, seed=0) as world:
         assert world.model.body_mass[world._obj_body[0]] == pytest.approx(1.0, rel=1e-3)
     small = Rehearsal(load_scene("table_box").table).scene(_box_points(), UP, 0.75)
-    with SimWorld.from_scene(small, seed=0) as world:  # 6 x 10 x 12 cm at 500 kg/m^3: 0.36 kg, under the prior
-        assert world.model.body_mass[world._obj_body[0]] == pytest.approx(500 * 0.06 * 0.10 * 0.12, rel=0.08)
+    with SimWorld.from_scene(small, seed=0) as world:  # 6 x 10 x 12 cm at the default density: under the prior
+        expected = RehearsalConfig().density * 0.06 * 0.10 * 0.12
+        assert expected < 1.0
+        assert world.model.body_mass[world._obj_body[0]] == pytest.approx(expected, rel=0.08)
 
 
 @pytest.mark.parametrize("points, normal, match", [
@@ -217,6 +219,23 @@ def test_the_adapter_verb_answers_bad_input_with_a_typed_error_and_keeps_serving
     assert report.held == [True] and report.failure == [""] and report.mass > 0
 
 
+def test_a_rehearsal_stops_at_its_deadline_with_what_it_tried(embedded, block_view):
+    world, q, points, plane, _ = block_view
+    kin = ArmKinematics(world)
+    T = kin.palm_pose(q)
+    T[:3, 3] += [0.0, 0.15, 0.0]  # beside the block: every trial fails, none stops the rehearsal early
+    q_off, ok = kin.solve(q, T, q_posture=q, max_iter=300)
+    assert ok
+    request = p.RehearseRequest(points=points.astype(np.float32),
+                                plane=p.Plane(normal=tuple(plane.normal), offset=plane.offset),
+                                q_arm=np.repeat(q_off[None], 40, axis=0), spread=["power"] * 40,
+                                opening=np.full(40, 0.5, np.float32))
+    report = embedded.caller.call("adapter", "rehearse", request, instance="stair2", expect=p.Rehearsal,
+                                  timeout=4.0)
+    assert 1 <= len(report.held) < 40 and not any(report.held)
+    assert "of 40 tried" in report.message
+
+
 def test_a_rehearsed_request_ranks_the_first_grasp_that_held_on_the_copy_first(embedded):
     client = embedded
     reset = p.ResetRequest(scene="table_box", seed=3)  # the same frame for both requests
@@ -225,10 +244,10 @@ def test_a_rehearsed_request_ranks_the_first_grasp_that_held_on_the_copy_first(e
     client.caller.call("adapter", "reset", reset, instance="stair2")
     assert "rehearse" not in plain.stage_ms and all(r.rehearsed is None for r in plain.ranking)
     result = client.grasp(strategy="comparative", execute=False, timeout=120.0, robot="stair2", seed=1,
-                          rehearse=6)
+                          rehearse=16)
     assert result.stage_ms["rehearse"] > 0
     tried = [r for r in result.ranking if r.rehearsed is not None]
-    assert 1 <= len(tried) <= 6
+    assert 1 <= len(tried) <= 16
     assert sum(bool(r.rehearsed) for r in tried) <= 1  # it stops at the first that holds
     # on this frame the model's best candidates of the block include one that holds on the copy (seeded)
     assert result.ranking[0].rehearsed is True

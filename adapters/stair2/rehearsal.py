@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -203,15 +203,18 @@ class Rehearsal:
         return Scene(name="rehearsal", table=table, placement=region, objects=(obj,))
 
     def run(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float, grasps: Sequence[Grasp],
-            stop_at_first_held: bool = True) -> RehearsalRun:
+            stop_at_first_held: bool = True, stop: Callable[[], bool] | None = None) -> RehearsalRun:
         """Each grasp's fast trial on the copy of ``points``, in order, from the same reset; stops after the
-        first that holds when ``stop_at_first_held``. Raises ``RehearsalError``."""
+        first that holds when ``stop_at_first_held``, and before the next grasp when ``stop()`` says so (a
+        deadline). Raises ``RehearsalError``."""
         t0 = time.perf_counter()
         scene = self.scene(points, plane_normal, plane_offset)
         if self._world is None:
             self._world = SimWorld.from_scene(scene, seed=0)
         results: list[TrialResult] = []
         for grasp in grasps:
+            if stop is not None and results and stop():
+                break
             self._world.reset(scene, seed=0)
             r = run_trial(self._world, grasp, self.config.trial, fast=True)
             results.append(r)

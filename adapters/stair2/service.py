@@ -164,7 +164,8 @@ class SimAdapter:
             with self.rehearsal_lock:
                 self.rehearsal.table = self.world.scene.table  # the workcell's table footprint (not its objects)
                 run = self.rehearsal.run(np.asarray(request.points, np.float64), np.asarray(request.plane.normal),
-                                         float(request.plane.offset), grasps, request.stop_at_first_held)
+                                         float(request.plane.offset), grasps, request.stop_at_first_held,
+                                         stop=lambda: _out_of_time(ctx))
         except (TrialError, RehearsalError) as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"cannot rehearse: {e}", stage="rehearse") from None
         held = [bool(r.held) for r in run.results]
@@ -172,6 +173,12 @@ class SimAdapter:
         return p.Rehearsal(held=held, lifted=[bool(r.lifted) for r in run.results],
                            failure=[r.failure or "" for r in run.results], mass=run.mass,
                            message=f"{len(held)} of {q.shape[0]} tried in {run.wall_s:.2f} s")
+
+
+def _out_of_time(ctx: CallContext, margin_s: float = 1.5) -> bool:
+    """Whether the call was cancelled or has less than one more rehearsal trial (and the reply) left."""
+    left = ctx.remaining()
+    return ctx.cancelled.is_set() or (left is not None and left < margin_s)
 
 
 class _AdapterService(Service):

@@ -281,7 +281,9 @@ class Pipeline:
                                      q_arm=np.asarray(candidates.q, np.float64)[chosen, :n_arm],
                                      spread=[candidates.spreads[int(candidates.spread[i])] for i in chosen],
                                      opening=np.asarray(candidates.opening, np.float32)[chosen])
-        report = timed("rehearse", lambda: self._call("adapter", "rehearse", rehearse, left, state, p.Rehearsal,
+        # the adapter stops before its deadline with what it tried; planning keeps its share of the budget
+        limit = max(self.config.min_stage_s, left - 2 * self.config.min_stage_s - self.config.plan_reserve_s)
+        report = timed("rehearse", lambda: self._call("adapter", "rehearse", rehearse, limit, state, p.Rehearsal,
                                                       "rehearse", instance=robot))
         rehearsed = {int(chosen[k]): bool(h) for k, h in enumerate(report.held)}
         first = next((i for i, h in rehearsed.items() if h), None)
