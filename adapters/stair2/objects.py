@@ -216,7 +216,8 @@ def build_parts(shape: ShapeSpec) -> tuple[Part, ...]:
         ]
         return _centre_footprint(bars)
     if t == "hulls":
-        return _centre_footprint([_hull(np.asarray(v, dtype=np.float64)) for v in g("parts")])  # type: ignore[union-attr]
+        parts = g("parts")
+        return _centre_footprint([_hull(np.asarray(v, dtype=np.float64)) for v in parts])  # type: ignore[union-attr]
     if t == "mesh":
         return _mesh_parts(Path(str(g("path"))), float(g("scale")))  # type: ignore[arg-type]
     raise ObjectError(f"unknown shape type {t!r}; allowed: {SHAPE_TYPES}")

@@ -88,8 +88,9 @@ class RehearsalConfig:
 
 def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset: float,
                      config: RehearsalConfig = RehearsalConfig()) -> tuple[ObjectSpec, float]:
-    """The column hull of ``points`` (N, 3) [m, world] down to the plane ``n . p = offset`` (n up, the wire's ``Plane``), as a scene
-    object at its place, and the plane's height under it [m]. Raises ``RehearsalError``."""
+    """The copy of ``points`` (N, 3) [m, world] standing on the plane ``n . p = offset`` (n up, the wire's
+    ``Plane``), ``config.model``'s, as a scene object at its place, and the plane's height under it [m].
+    Raises ``RehearsalError``."""
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     P = P[np.all(np.isfinite(P), axis=1)]
     if P.shape[0] < 4:
@@ -195,9 +196,10 @@ class Rehearsal:
         if volume * obj.density > self.config.max_mass:  # the mass prior: no heavier than max_mass
             obj = replace(obj, density=max(DENSITY_RANGE[0], self.config.max_mass / volume))
         table = replace(self.table, height=float(np.clip(table_z, 0.1, 2.0)))
-        if not table.contains(np.array([obj.pose.x, obj.pose.y])).all():  # type: ignore[union-attr]
-            raise RehearsalError(f"the target at ({obj.pose.x:.2f}, {obj.pose.y:.2f}) m is not over the "  # type: ignore[union-attr]
-                                 f"table top {table.size} centred at {table.center}")
+        x, y = obj.pose.x, obj.pose.y  # type: ignore[union-attr]
+        if not table.contains(np.array([x, y])).all():
+            raise RehearsalError(f"the target at ({x:.2f}, {y:.2f}) m is not over the table top {table.size} "
+                                 f"centred at {table.center}")
         c, s = np.asarray(table.center), np.asarray(table.size) / 2.0
         region = Placement(x_range=(c[0] - s[0], c[0] + s[0]), y_range=(c[1] - s[1], c[1] + s[1]))
         return Scene(name="rehearsal", table=table, placement=region, objects=(obj,))

@@ -37,7 +37,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
             trials.append(Trial(i * len(MODES) + m, scene, world_seed, request_seed, strategy=options.strategy,
                                 search_mode=mode, kind="ablation", sample=SAMPLE,
                                 tags=(("mode", mode), ("class", scene.objects[0].name), ("scene", str(i)))))
-    records = run_trials(trials, options.jobs, options.robot, options.selection_model, rehearse=options.rehearse, label="ablation")
+    records = run_trials(trials, options.jobs, options.robot, options.selection_model,
+                         rehearse=options.rehearse, label="ablation")
     per_mode = group_rates(records, "mode")
     rows = ["| mode | scenes | mean candidates | good among sampled | scenes with no good sampled | lifted | held | "
             "seed 000: candidates | seed 000: good | seed 000: success |", "|---|---|---|---|---|---|---|---|---|---|"]

@@ -42,7 +42,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
         doc, classes = declutter_scene(layout, rng)
         trials.append(Trial(n + k, scene_from_dict(doc), ws, rs, strategy=options.strategy, kind="declutter",
                             tags=(("layout", layout), ("classes", ",".join(classes)), ("part", "declutter"))))
-    records = run_trials(trials, options.jobs, options.robot, options.selection_model, rehearse=options.rehearse, label="clutter")
+    records = run_trials(trials, options.jobs, options.robot, options.selection_model,
+                         rehearse=options.rehearse, label="clutter")
     clutter = [r for r in records if r["tags"]["part"] == "clutter"]
     declutter = [r for r in records if r["tags"]["part"] == "declutter"]
 

@@ -41,7 +41,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
         for k, planner in enumerate(PLANNERS):
             trials.append(Trial(t * len(PLANNERS) + k, scene, ws, rs, strategy=planner,
                                 tags=(("planner", planner), ("object", cls.name), ("orientation", str(o)))))
-    records = run_trials(trials, options.jobs, options.robot, options.selection_model, rehearse=options.rehearse, label="orthogonal")
+    records = run_trials(trials, options.jobs, options.robot, options.selection_model,
+                         rehearse=options.rehearse, label="orthogonal")
     per_planner = group_rates(records, "planner")
     per_object = {pl: group_rates([r for r in records if r["strategy"] == pl], "object") for pl in PLANNERS}
     rows = ["| object | " + " | ".join(f"{pl} held | seed 002 {pl}" for pl in PLANNERS) + " |",
