@@ -282,3 +282,14 @@ def test_a_random_request_ranks_as_its_seed_says(embedded):
     expected = np.random.default_rng(11).permutation(n)[:len(result.ranking)]
     assert [r.index for r in result.ranking] == expected.tolist()
     assert all(r.score == 0.5 for r in result.ranking) and "score" in result.stage_ms
+
+
+def test_rehearsal_without_an_adapter_is_a_typed_error(no_adapter, table_cloud):
+    """A remote robot that sends its own cloud and serves no adapter: the rehearse stage says so, and the
+    same request without rehearsal is served."""
+    with pytest.raises(GraspError) as e:
+        no_adapter.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2",
+                         cloud=p.PointCloud(points=table_cloud), rehearse=2)
+    assert e.value.code == p.ErrorCode.UNAVAILABLE and e.value.stage == "rehearse"
+    assert no_adapter.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2",
+                            cloud=p.PointCloud(points=table_cloud)).outcome.planned

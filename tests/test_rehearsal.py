@@ -15,10 +15,10 @@ from stairgrasp.adapters.stair2.scene import SceneError, load_scene, scene_from_
 from stairgrasp.adapters.stair2.service import SimAdapterConfig
 from stairgrasp.adapters.stair2.trials import ArmKinematics, Grasp, run_trial
 from stairgrasp.adapters.stair2.world import SimWorld
-from stairgrasp.clients import GraspClient, GraspError
+from stairgrasp.clients import GraspClient
 from stairgrasp.clients.bench.trials import top_down_grasp
 from stairgrasp.clients.demo import wait_for_services
-from stairgrasp.clients.simloop import as_grasp, capture
+from stairgrasp.clients.simloop import capture
 from stairgrasp.clients.wiring import DEFAULT_SERVICES, embedded_services
 from stairgrasp.services.recorder import Recorder
 from stairgrasp.services.runtime import NodeConfig, RemoteError, open_session
@@ -254,27 +254,6 @@ def test_a_rehearsed_request_ranks_the_first_grasp_that_held_on_the_copy_first(e
     assert [r.index for r in tried if not r.rehearsed] == [r.index for r in plain.ranking[:len(tried) - 1]]
     assert result.ranking[0].index == plain.ranking[len(tried) - 1].index
     assert result.outcome.planned
-
-
-def test_rehearsal_without_an_adapter_is_a_typed_error():
-    """A remote robot that sends its own cloud and serves no adapter: the rehearse stage says so."""
-    from stairgrasp.clients.wiring import start_services
-
-    with SimWorld.from_scene("table_box", seed=4) as world:
-        cloud = world.capture().points_world().astype(np.float32)
-    config = NodeConfig(mode="embedded", workers=2)
-    names = tuple(n for n in DEFAULT_SERVICES if n != "adapter")
-    with open_session(config) as session, ExitStack() as stack:
-        start_services(stack, session, names, config, Recorder(None), "na")
-        with GraspClient(session=session) as client:
-            wait_for_services(client.caller, names)
-            with pytest.raises(GraspError) as e:
-                client.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2",
-                             cloud=p.PointCloud(points=cloud), rehearse=2)
-            assert e.value.code == p.ErrorCode.UNAVAILABLE and e.value.stage == "rehearse"
-            # the same request without rehearsal is served
-            assert client.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2",
-                                cloud=p.PointCloud(points=cloud)).outcome.planned
 
 
 def test_the_request_cli_refuses_an_out_of_range_rehearse(tmp_path):
