@@ -28,8 +28,8 @@ def test_demo_holds_the_object_and_writes_its_recording(tmp_path):
 
 def test_demo_with_rehearsal_as_a_user_types_it():
     out = subprocess.run(stairgrasp_cmd("demo", "--rehearse", "4"), capture_output=True, text=True, timeout=300)
-    assert out.returncode in (0, 1), out.stdout + out.stderr  # 1: not held (the summary says so)
-    assert "rehearsed: " in out.stdout and "on the perceived copy" in out.stdout
+    assert out.returncode == 0, out.stdout + out.stderr  # held: the default scene and seed are deterministic
+    assert "rehearsed: " in out.stdout and "held there and was planned first" in out.stdout
     assert "rehearse " in out.stdout.split("stage ms:")[1]
     bad = subprocess.run(stairgrasp_cmd("demo", "--rehearse", "99"), capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--rehearse must be in [0, 64]" in bad.stderr
