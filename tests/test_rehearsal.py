@@ -72,6 +72,11 @@ def test_the_columns_copy_keeps_the_hole_of_a_ring_and_the_hull_fills_it():
     assert len(hull.shape.get("parts")) == 1 and covers(hull, centre)
     tops = [np.asarray(v)[:, 2].max() for v in cols.shape.get("parts")]
     assert 0.03 <= min(tops) and max(tops) <= 0.04 + 1e-9
+    # "auto" keeps the ring's hole (its height map holds far less than its hull) and a box's hull
+    auto, _ = perceived_object(ring, UP, 0.75, RehearsalConfig(model="auto"))
+    assert len(auto.shape.get("parts")) > 1 and not covers(auto, centre)
+    box, _ = perceived_object(_box_points(), UP, 0.75, RehearsalConfig(model="auto"))
+    assert len(box.shape.get("parts")) == 1
 
 
 def test_a_copy_heavier_than_the_mass_prior_is_made_lighter():

@@ -13,7 +13,11 @@ The perceived object (``perceived_object``, ``RehearsalConfig.model``):
   corner, a coil's hole) are filled, so a grasp that needs them fails in the rehearsal.
 - ``columns``: a height map of boxes on ``cell`` (1.5 cm) cells, each as high as the highest point in it,
   one-cell gaps closed: it keeps holes and inside corners but not the far side. Measured on the single suite
-  it held fewer objects than ``hull`` (docs/results.md "rehearsal"), so it is not the default.
+  it held fewer objects than ``hull`` (docs/results.md "rehearsal"): its cells overshoot the edges, so convex
+  objects come out 4-54% fatter than their hull; it is not the default.
+- ``auto``: the columns where their volume is below ``concave_ratio`` (0.9) of the hull's (a hole or an inside
+  corner: the coil's 0.48-0.54, the ski boot's 0.78-0.82, an upturned helmet's 0.76; every convex bench class
+  1.04 or more), the hull elsewhere.
 
 Either is a rigid solid of ``density`` (500 kg/m^3: between the bench's cardboard and foam and its plastic and
 fruit), at most ``max_mass`` (1 kg: a mass prior; a larger copy is made lighter, as the household objects the
@@ -63,8 +67,9 @@ class RehearsalConfig:
         max_points: the segment's points used for the hull, subsampled evenly [count].
         min_height: a segment lower than this above the plane gives no copy [m].
         max_mass: the copy's mass prior: a copy heavier than this at ``density`` gets a lower density [kg].
-        model: ``hull`` or ``columns`` (the module docstring).
+        model: ``hull``, ``columns`` or ``auto`` (the module docstring).
         cell: the ``columns`` model's grid cell [m].
+        concave_ratio: ``auto`` takes the columns when their volume is below this share of the hull's.
         trial: the trial's settings (the fast trial, held ``hold_s`` after the lift as a full trial is).
     """
 
@@ -75,13 +80,14 @@ class RehearsalConfig:
     max_mass: float = 1.0
     model: str = "hull"
     cell: float = 0.015
+    concave_ratio: float = 0.9
     trial: TrialConfig = field(default_factory=lambda: TrialConfig(fast_hold_s=TrialConfig().hold_s))
 
     def __post_init__(self) -> None:
         require_positive(self, ("density", "friction", "max_points", "min_height", "cell", "max_mass"),
                          RehearsalError)
-        if self.model not in ("hull", "columns"):
-            raise RehearsalError(f"model must be 'hull' or 'columns', got {self.model!r}")
+        if self.model not in ("hull", "columns", "auto"):
+            raise RehearsalError(f"model must be 'hull', 'columns' or 'auto', got {self.model!r}")
         if self.friction > 1.0:
             raise RehearsalError(f"friction must be <= 1.0 (DESIGN.md), got {self.friction}")
 
@@ -109,6 +115,20 @@ def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset:
                              f"{1e3 * config.min_height:.0f} mm gives a copy")
     if config.model == "columns":
         return _columns(P, table_z, config), table_z
+    hull = _column_hull(P, table_z, config)
+    if config.model == "auto":
+        columns = _columns(P, table_z, config)
+        if _volume(columns) < config.concave_ratio * _volume(hull):  # a hole or an inside corner: keep it
+            return columns, table_z
+    return hull, table_z
+
+
+def _volume(obj: ObjectSpec) -> float:
+    return float(sum(hull_volume(np.asarray(v)) for v in obj.shape.get("parts")))  # type: ignore[union-attr]
+
+
+def _column_hull(P: np.ndarray, table_z: float, config: RehearsalConfig) -> ObjectSpec:
+    """The convex hull of ``P`` and of its projection onto the plane at ``table_z``."""
     Q = np.vstack([P, np.column_stack([P[:, :2], np.full(P.shape[0], table_z)])])
     Q[:, 2] = np.maximum(Q[:, 2], table_z)  # points under the plane (noise) rest on it
     if hull_volume(Q) < 1e-9:
@@ -120,9 +140,8 @@ def perceived_object(points: np.ndarray, plane_normal: np.ndarray, plane_offset:
     centre = (lo[:2] + hi[:2]) / 2.0
     local = V - np.array([centre[0], centre[1], table_z])
     shape = ShapeSpec("hulls", (("parts", (tuple(tuple(float(c) for c in row) for row in local),)),))
-    obj = ObjectSpec(name="perceived", shape=shape, density=config.density, friction=config.friction,
-                     pose=Pose2D(float(centre[0]), float(centre[1]), 0.0), rgba=(0.5, 0.8, 0.5, 1.0))
-    return obj, table_z
+    return ObjectSpec(name="perceived", shape=shape, density=config.density, friction=config.friction,
+                      pose=Pose2D(float(centre[0]), float(centre[1]), 0.0), rgba=(0.5, 0.8, 0.5, 1.0))
 
 
 def _columns(P: np.ndarray, table_z: float, config: RehearsalConfig) -> ObjectSpec:
@@ -192,7 +211,7 @@ class Rehearsal:
     def scene(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float) -> Scene:
         """The rehearsal's scene: the table footprint at the perceived plane's height, the perceived copy."""
         obj, table_z = perceived_object(points, plane_normal, plane_offset, self.config)
-        volume = sum(hull_volume(np.asarray(v)) for v in obj.shape.get("parts"))  # type: ignore[union-attr]
+        volume = _volume(obj)
         if volume * obj.density > self.config.max_mass:  # the mass prior: no heavier than max_mass
             obj = replace(obj, density=max(DENSITY_RANGE[0], self.config.max_mass / volume))
         table = replace(self.table, height=float(np.clip(table_z, 0.1, 2.0)))
