@@ -102,15 +102,10 @@ def as_grasp(c: Any, model: Any = None) -> Any:
     when it has none: the trial then fails at ``pregrasp``) on ``model`` (default ``stair2_robot().model``);
     a ``Grasp`` as is."""
     from stairgrasp.adapters.stair2.trials import Grasp
-    from stairgrasp.services.planning import PlanningConfig, approach_chain
 
     if isinstance(c, Grasp):
         return c
-    model = stair2_robot().model if model is None else model
-    q_arm = np.asarray(c.q_arm, np.float64)
-    cfg = PlanningConfig()
-    chain = approach_chain(model, q_arm, cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
-    return Grasp(q_arm, c.spread, float(c.opening), approach=np.zeros((0, 7)) if chain is None else chain)
+    return Grasp.planned(stair2_robot().model if model is None else model, c.q_arm, c.spread, c.opening)
 
 
 def try_candidates(world: Any, world_seed: int, grasps: Sequence[Any], order: Iterable[int] | None = None, *,

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -223,9 +223,10 @@ class Rehearsal:
         region = Placement(x_range=(c[0] - s[0], c[0] + s[0]), y_range=(c[1] - s[1], c[1] + s[1]))
         return Scene(name="rehearsal", table=table, placement=region, objects=(obj,))
 
-    def run(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float, grasps: Sequence[Grasp],
+    def run(self, points: np.ndarray, plane_normal: np.ndarray, plane_offset: float, grasps: Iterable[Grasp],
             stop_at_first_held: bool = True, stop: Callable[[], bool] | None = None) -> RehearsalRun:
-        """Each grasp's fast trial on the copy of ``points``, in order, from the same reset; stops after the
+        """Each grasp's fast trial on the copy of ``points``, in order (``grasps`` is read lazily: the ones
+        after a stop are never made), from the same reset; stops after the
         first that holds when ``stop_at_first_held``, and before the next grasp when ``stop()`` says so (a
         deadline). Raises ``RehearsalError``."""
         t0 = time.perf_counter()
@@ -243,7 +244,7 @@ class Rehearsal:
                 break
         mass = float(self._world.model.body_mass[self._world._obj_body[0]])
         wall = time.perf_counter() - t0
-        log.info("rehearsal: %d of %d grasps tried, %d held, copy %.3f kg, %.2f s", len(results), len(grasps),
+        log.info("rehearsal: %d grasps tried, %d held, copy %.3f kg, %.2f s", len(results),
                  sum(r.held for r in results), mass, wall)
         return RehearsalRun(tuple(results), mass, wall)
 

@@ -145,22 +145,19 @@ class SimAdapter:
 
     def rehearse(self, request: p.RehearseRequest, ctx: CallContext) -> p.Rehearsal:
         """Each grasp's fast trial on a copy of the perceived target (``rehearsal.py``), from the planner's
-        approach chain (``approach_chain`` with the planning defaults; a grasp without one fails at
-        ``pregrasp`` as in the trials)."""
-        from stairgrasp.services.planning import PlanningConfig, approach_chain
-
+        approach chain (``Grasp.planned``; a grasp without one fails at ``pregrasp`` as in the trials), each
+        chain solved only when its grasp's turn comes."""
         q = np.asarray(request.q_arm, np.float64)
         if q.shape[1] != self.n_arm:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"q_arm must have {self.n_arm} columns (the arm "
                                   f"joints {list(self.entry.arm_joints)}), got {q.shape[1]}", stage="rehearse")
+        unknown = sorted(set(request.spread) - set(self.entry.hand.spread_names))
+        if unknown:
+            raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"unknown spread(s) {unknown}; this hand has "
+                                  f"{list(self.entry.hand.spread_names)}", stage="rehearse")
         model = self._robots.get(self.entry.name).model
-        cfg = PlanningConfig()
+        grasps = (Grasp.planned(model, q[k], request.spread[k], float(request.opening[k])) for k in range(q.shape[0]))
         try:
-            grasps = []
-            for k in range(q.shape[0]):
-                chain = approach_chain(model, q[k], cfg.pregrasp_distance, cfg.approach_step, cfg.max_ik_jump)
-                grasps.append(Grasp(q[k], request.spread[k], float(request.opening[k]),
-                                    approach=np.zeros((0, self.n_arm)) if chain is None else chain))
             with self.rehearsal_lock:
                 self.rehearsal.table = self.world.scene.table  # the workcell's table footprint (not its objects)
                 run = self.rehearsal.run(np.asarray(request.points, np.float64), np.asarray(request.plane.normal),

@@ -150,6 +150,19 @@ class Grasp:
         """(8,) hand joint values of the preshape [rad], in ``BARRETT_HAND.joint_names`` order."""
         return BARRETT_HAND.joint_values(self.spread, self.opening)
 
+    @classmethod
+    def planned(cls, model: object, q_arm: np.ndarray, spread: str, opening: float) -> Grasp:
+        """A candidate's grasp with the approach planning gives it: ``approach_chain`` on the robot ``model``
+        (a ``RobotModel``) with the planning defaults; no rows when it has none (the trial then fails at
+        ``pregrasp``). What the fast trials of the offline tools and the adapter's rehearsal run."""
+        from stairgrasp.services.planning import PlanningConfig, approach_chain
+
+        q = np.asarray(q_arm, dtype=np.float64)
+        cfg = PlanningConfig()
+        chain = approach_chain(model, q, cfg.pregrasp_distance, cfg.approach_step,  # type: ignore[arg-type]
+                               cfg.max_ik_jump)
+        return cls(q, spread, float(opening), approach=np.zeros((0, q.shape[0])) if chain is None else chain)
+
 
 @dataclass(frozen=True)
 class JointTrajectory:
