@@ -57,8 +57,10 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from stairgrasp.clients.demo import DEFAULT_SCENE, run_demo
 
-    if not 0 <= args.rehearse <= 64:
-        raise ValueError(f"--rehearse must be in [0, 64] (candidates to rehearse), got {args.rehearse}")
+    from stairgrasp.protocol import MAX_REHEARSALS
+
+    if not 0 <= args.rehearse <= MAX_REHEARSALS:
+        raise ValueError(f"--rehearse must be in [0, {MAX_REHEARSALS}] (candidates to rehearse), got {args.rehearse}")
     return run_demo(scene=args.scene or DEFAULT_SCENE, record=args.record, seed=args.seed, strategy=args.strategy,
                     rehearse=args.rehearse)
 

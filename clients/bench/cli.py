@@ -23,8 +23,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ValueError("--trials must be at least 1")
     if args.jobs < 1:
         raise ValueError("--jobs must be at least 1")
-    if not 0 <= args.rehearse <= 64:
-        raise ValueError(f"--rehearse must be in [0, 64] (candidates a request rehearses), got {args.rehearse}")
     mine = {o.name for o in suite_options(args.suite)}
     params = []
     for flag, owners in _own_options().items():

@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from stairgrasp.protocol import MAX_REHEARSALS
+
 __all__ = ["BenchOptions", "SUITES", "SuiteOption", "run_suite", "suite_options", "machine", "write_json",
            "percentiles"]
 
@@ -88,8 +90,9 @@ class BenchOptions:
             raise ValueError(f"trials must be at least 1, got {self.trials}")
         if self.jobs < 1:
             raise ValueError(f"jobs must be at least 1, got {self.jobs}")
-        if not 0 <= self.rehearse <= 64:
-            raise ValueError(f"rehearse must be in [0, 64], got {self.rehearse}")
+        if not 0 <= self.rehearse <= MAX_REHEARSALS:
+            raise ValueError(f"--rehearse must be in [0, {MAX_REHEARSALS}] (candidates a request rehearses), "
+                             f"got {self.rehearse}")
         if self.strategy not in ("comparative", "orthogonal", "componentwise", "random"):
             raise ValueError(f"strategy {self.strategy!r}; allowed: comparative, orthogonal, componentwise, random")
 
