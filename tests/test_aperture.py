@@ -1,6 +1,9 @@
 """The opening rule's object extent (``robot_model.aperture.object_extent``) equals the straightforward rule, bit
 for bit: seeded random poses, points and reaches (boundaries and ties included), and the calls a search makes
-on a box scene, whose candidates and funnel are the same with either."""
+on a box scene, whose candidates and funnel are the same with either. The depth-by-depth rule (``profile``, the
+default): its object profile equals a per-bin reference bit for bit, the finger profile agrees with the
+fingertip bounds and with the hand's own capsules, it never clears an opening whose distal link sits inside the
+points at its depth, and it lets an open hand straddle a slab that the reach rule turns away."""
 
 from __future__ import annotations
 
@@ -12,7 +15,11 @@ import pytest
 
 from stairgrasp.clients.simloop import stair2_robot
 from stairgrasp.services.robot_model import obstacle_from_points
-from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
+from stairgrasp.services.robot_model import aperture
+from stairgrasp.services.robot_model.aperture import (finger_bounds, finger_profile, first_clearing,
+                                                      first_clearing_profile, object_extent, object_profile,
+                                                      profile_edges)
+from stairgrasp.services.search.openings import HandTable
 from stairgrasp.services.search import SearchConfig
 
 expand_module = importlib.import_module("stairgrasp.services.search.expand")
@@ -166,7 +173,7 @@ def test_a_search_makes_the_same_calls_answers_candidates_and_funnel_with_the_re
     robot = stair2_robot()
     cloud, labels, points = _box_scene(np.random.default_rng(5))
     obstacle = obstacle_from_points(cloud, 0.01)
-    cfg = SearchConfig(pitch_deg=(45.0, 90.0))
+    cfg = SearchConfig(pitch_deg=(45.0, 90.0), aperture_rule="reach")
     calls = []
 
     def recording(*args, **kwargs):
@@ -174,7 +181,7 @@ def test_a_search_makes_the_same_calls_answers_candidates_and_funnel_with_the_re
         return object_extent(*args, **kwargs)
 
     def search(extent_fn):
-        monkeypatch.setattr(expand_module, "object_extent", extent_fn)
+        monkeypatch.setattr(aperture, "object_extent", extent_fn)
         return expand_module.expand(points, obstacle, robot.model, cfg, segment_ids=np.zeros(3, np.int32),
                                     cloud=cloud, labels=labels)
 
@@ -189,3 +196,127 @@ def test_a_search_makes_the_same_calls_answers_candidates_and_funnel_with_the_re
     untimed = {f: 0.0 for f in dataclasses.asdict(new.funnel) if f.startswith("ms_")}
     assert dataclasses.replace(new.funnel, **untimed) == dataclasses.replace(old.funnel, **untimed)
     assert new.contact_margin == old.contact_margin
+
+
+def reference_object_profile(points_world: np.ndarray, T_world_palm: np.ndarray, edges: np.ndarray,
+                             half_width: float) -> np.ndarray:
+    """The profile bin by bin, in numpy (the coordinates computed as ``object_profile`` computes them)."""
+    P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
+    out = np.full((T.shape[0], edges.size - 1, 2), -np.inf)
+    if P.shape[0] == 0 or T.shape[0] == 0:
+        return out
+    t = T[:, :3, 3]
+    x, y, z = (P @ T[:, :3, k].T - np.sum(t * T[:, :3, k], axis=1)[None, :] for k in range(3))
+    step = edges[1] - edges[0]
+    with np.errstate(invalid="ignore"):
+        b = np.where(z >= 0.0, np.floor(z / step), -1).astype(np.int64)
+    band = (np.abs(y) <= half_width) & (b >= 0) & (b < edges.size - 1)
+    for k in range(edges.size - 1):
+        inside = band & (b == k)
+        out[:, k, 0] = np.max(np.where(inside, x, -np.inf), axis=0)
+        out[:, k, 1] = np.max(np.where(inside, -x, -np.inf), axis=0)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_object_profile_equals_the_per_bin_rule(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    centre = rng.uniform(-0.5, 0.5, 3)
+    points = centre + rng.normal(scale=rng.uniform(0.02, 0.12), size=(int(rng.integers(1, 300)), 3))
+    T = _rolled_poses(rng, int(rng.integers(1, 30)), np.deg2rad(np.arange(-165.0, 166.0, 30.0)), centre)
+    edges = profile_edges(float(rng.uniform(0.03, 0.2)))
+    half_width = float(rng.uniform(0.01, 0.08))
+    np.testing.assert_array_equal(object_profile(points, T, edges, half_width),
+                                  reference_object_profile(points, T, edges, half_width))
+    assert np.all(np.isneginf(object_profile(np.zeros((0, 3)), T, edges, half_width)))
+
+
+@pytest.fixture(scope="module")
+def hand_table():
+    model = stair2_robot().model
+    return model, HandTable.of(model, model.hand.spread_names, model.hand.opening_steps)
+
+
+def test_the_finger_profile_agrees_with_the_bounds_and_with_the_capsules(hand_table) -> None:
+    model, table = hand_table
+    geoms = model.hand_geometries()
+    tips = aperture._fingertip_geoms(model)
+    for spread in model.hand.spread_names:
+        for o, opening in enumerate(model.hand.opening_steps):
+            prof = table.profiles[spread][o]
+            if (spread, opening) not in table.entries:  # outside the joint limits: never clears
+                assert np.all(np.isneginf(prof))
+                continue
+            bounds = finger_bounds(model, spread, opening)
+            # the innermost over all bins is the links' innermost point (the bounds): nothing looser, nothing lost
+            np.testing.assert_allclose(np.min(prof, axis=0), bounds, atol=1e-12)
+            # every surface point of a distal link lies at or outside its bin's value on its side
+            place = model.hand_placements(model.hand.joint_values(spread, opening))
+            open_place = model.hand_placements(model.hand.joint_values(spread, 0.0))
+            rng = np.random.default_rng(o)
+            for j in tips:
+                g = geoms[j]
+                u = rng.normal(size=(400, 3))
+                u /= np.linalg.norm(u, axis=1, keepdims=True)
+                along = rng.uniform(-g.halfLength, g.halfLength, 400)
+                local = np.c_[np.zeros(400), np.zeros(400), along] + g.radius * u  # capsule surface
+                p = local @ place[j, :3, :3].T + place[j, :3, 3]
+                side = 0 if open_place[j, 0, 3] >= 0.0 else 1
+                x = p[:, 0] if side == 0 else -p[:, 0]
+                b = np.floor(p[:, 2] / (table.edges[1] - table.edges[0])).astype(int)
+                ok = (b >= 0) & (b < prof.shape[0])
+                assert np.all(x[ok] >= prof[b[ok], side] - 1e-9)
+
+
+def test_the_profile_rule_never_clears_a_link_inside_the_points_at_its_depth(hand_table) -> None:
+    model, table = hand_table
+    rng = np.random.default_rng(7)
+    clearance = 0.01
+    for _ in range(30):
+        T = _rolled_poses(rng, 5, np.deg2rad(np.arange(-165.0, 166.0, 30.0)), np.zeros(3))
+        points = rng.normal(scale=rng.uniform(0.02, 0.1), size=(200, 3)) + rng.normal(scale=0.05, size=3)
+        starts = aperture.clearing_starts(points, T, table, model.hand.spread_names, model.hand.grasp_sphere.radius,
+                                          "profile", clearance)
+        prof = np.maximum.accumulate(object_profile(points, T, table.edges, model.hand.grasp_sphere.radius), axis=1)
+        for r, s in zip(*np.nonzero(starts >= 0)):
+            spread, o = model.hand.spread_names[s], starts[r, s]
+            fingers = table.profiles[spread][o]
+            # every bin: the link outside the points at its depth and in front of it
+            assert np.all(fingers >= prof[r] + clearance)
+            assert np.all(table.bounds[spread][o] >= clearance)  # and the links do not cross the palm axis
+            # and every more closed opening fails one of the two
+            for o2 in range(o):
+                f2, b2 = table.profiles[spread][o2], table.bounds[spread][o2]
+                assert not (np.all(f2 >= prof[r] + clearance) and np.all(b2 >= clearance))
+    assert first_clearing_profile(np.full((2, table.edges.size - 1, 2), -np.inf), table.profiles["power"],
+                                  np.full_like(table.bounds["power"], -np.inf), clearance).tolist() == [-1, -1]
+
+
+def test_an_open_hand_straddles_a_slab_the_reach_rule_turns_away(hand_table) -> None:
+    """A 22 cm wide, 8 cm thick slab (the foam class's narrow side), the palm centred over it 1.5 cm above
+    the knuckles' reach: the fully open fingers hang beside its edges. The reach rule compares the links'
+    innermost point (level with the palm) to the slab's edge and finds no opening; the profile rule clears the
+    open hand, and coal agrees that its fingers touch nothing."""
+    model, table = hand_table
+    rng = np.random.default_rng(3)
+    half = np.array([0.11, 0.18, 0.04])
+    top = rng.uniform(-half[:2], half[:2], (3000, 2))
+    side = rng.uniform(-1, 1, (2000, 3)) * half
+    side[:1000, 0] = np.sign(side[:1000, 0]) * half[0]
+    side[1000:, 1] = np.sign(side[1000:, 1]) * half[1]
+    slab = np.vstack((np.c_[top, np.full(3000, half[2])], side)) + [0.6, 0.0, 0.79]
+    gap = 0.015
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # out = down, closing across the slab's narrow (x) side
+    T[:3, 3] = [0.6, 0.0, 0.83 + model.hand_front_extent() + gap]
+    half_width = model.hand.grasp_sphere.radius
+    reach = aperture.clearing_starts(slab, T[None], table, model.hand.spread_names, half_width, "reach", 0.01)
+    prof = aperture.clearing_starts(slab, T[None], table, model.hand.spread_names, half_width, "profile", 0.01)
+    power = model.hand.spread_names.index("power")
+    assert reach[0, power] == -1
+    assert prof[0, power] >= 0
+    opening = model.hand.opening_steps[prof[0, power]]
+    obstacle = obstacle_from_points(slab, 0.01)
+    placements = model.hand_placements(model.hand.joint_values("power", opening))
+    assert not any(model.hand_geom_hits(T, placements[j], j, obstacle, 0.0) for j in range(len(placements)))

@@ -16,8 +16,9 @@ from stairgrasp.clients.simloop import as_grasp, stair2_robot
 from stairgrasp.services.convert import candidates_from_wire, candidates_to_wire, funnel_to_wire
 from stairgrasp.services.planning import approach_chain
 from stairgrasp.services.robot_model import obstacle_from_points
-from stairgrasp.services.robot_model.aperture import finger_bounds, object_extent
+from stairgrasp.services.robot_model.aperture import finger_bounds, object_profile
 from stairgrasp.services.search import SearchConfig, expand
+from stairgrasp.services.search.openings import HandTable
 
 from test_stair2_trials import BOX, BOX_XY, TABLE_Z, _box_scene, _ik, _top_down
 
@@ -75,13 +76,16 @@ def test_the_opening_clears_the_box_and_is_not_flat(box_search) -> None:
     box = cloud[labels == 0]
     step = int(np.ceil(len(box) / cfg.max_object_points))  # the search's even subsample of the target's points
     steps = list(hand.opening_steps)
+    table = HandTable.of(model, hand.spread_names, hand.opening_steps)
     for c in r.candidates[:: max(1, len(r.candidates) // 50)]:
         o = steps.index(c.opening)
-        reach = np.array([hand.fingertip_extension(x) for x in steps])
         target = np.vstack((box[::step], POINTS[c.point_index][None, :]))
-        extent = object_extent(target, c.T_world_palm[None], reach, hand.grasp_sphere.radius)[0, o]
-        bounds = finger_bounds(model, c.spread, c.opening)
-        assert np.all(bounds >= extent + cfg.aperture_clearance - 1e-9)  # the fingertips clear the box
+        # the profile rule: in every depth bin a distal link occupies, the link lies outside the box's points
+        # at that depth and in front of it (aperture.clearing_starts), and the links do not cross the palm axis
+        seen = np.maximum.accumulate(object_profile(target, c.T_world_palm[None], table.edges,
+                                                    hand.grasp_sphere.radius)[0], axis=0)
+        assert np.all(table.profiles[c.spread][o] >= seen + cfg.aperture_clearance - 1e-9)
+        assert np.all(finger_bounds(model, c.spread, c.opening) >= cfg.aperture_clearance - 1e-9)
 
 
 def test_standoff_travels_on_the_wire(box_search) -> None:

@@ -31,8 +31,9 @@ def test_perceive_returns_the_top_20_spread_points_on_objects(scene) -> None:
     result = perceive(scene, workspace=(scene.workspace.lo, scene.workspace.hi))
     gp = result.grasp_points
     cfg = ClassifierConfig()
-    assert 0 < len(gp) <= cfg.top_k
-    assert np.all(np.diff(gp.scores) <= 0) and np.all((gp.scores >= 0) & (gp.scores <= 1))
+    assert 0 < gp.n_top <= cfg.top_k and gp.n_top <= len(gp) <= gp.n_top + len(result.segments)
+    top = gp.scores[: gp.n_top]
+    assert np.all(np.diff(top) <= 0) and np.all((gp.scores >= 0) & (gp.scores <= 1))
     d = np.linalg.norm(gp.points_world[:, None] - gp.points_world[None], axis=2) + np.eye(len(gp))
     assert d.min() >= cfg.nms_radius
     assert np.all(gp.segment_ids >= 0)
@@ -50,9 +51,38 @@ def test_perceive_is_deterministic(scene) -> None:
 
 
 def test_top_k_follows_the_config(scene) -> None:
-    cfg = PerceptionConfig(classifier=ClassifierConfig(top_k=5, nms_radius=0.05))
+    cfg = PerceptionConfig(classifier=ClassifierConfig(top_k=5, nms_radius=0.05, centre_points=False))
     gp = perceive(scene, cfg, workspace=scene.workspace).grasp_points
-    assert len(gp) == 5
+    assert len(gp) == gp.n_top == 5
+
+
+def test_each_segment_gets_a_point_at_the_centre_of_its_top(scene) -> None:
+    """After the top-k, one point per segment at its top face's centre (the scored point nearest the mean of the
+    points within ``top_band`` of its top), unless a top-k point is already within the NMS radius of it."""
+    cfg = ClassifierConfig(top_k=5)
+    result = perceive(scene, PerceptionConfig(classifier=cfg), workspace=scene.workspace)
+    gp = result.grasp_points
+    centres = np.arange(gp.n_top, len(gp))
+    assert gp.n_top == 5 and centres.size >= 1
+    p_top = gp.points_world[: gp.n_top]
+    for k in centres:
+        sid = int(gp.segment_ids[k])
+        seg = result.point_segment == sid
+        top = np.percentile(result.heights[seg], 98.0)
+        face = seg & (result.heights >= top - cfg.top_band)
+        centre = result.cloud.points_world[face, :2].mean(axis=0)
+        assert result.heights[gp.point_indices[k]] >= top - cfg.top_band  # on the top face
+        # the nearest scored point of that face to its centre
+        scored = result.scored_indices[face[result.scored_indices]]
+        d = np.linalg.norm(result.cloud.points_world[scored, :2] - centre, axis=1)
+        assert np.linalg.norm(gp.points_world[k, :2] - centre) == pytest.approx(d.min())
+        assert np.min(np.linalg.norm(p_top - gp.points_world[k], axis=1)) >= cfg.nms_radius
+        np.testing.assert_array_equal(gp.scores[k], result.scores[result.scored_indices == gp.point_indices[k]])
+    assert len(set(gp.segment_ids[centres].tolist())) == centres.size  # at most one a segment
+    # a segment without a centre point has a top-k point within the NMS radius of where it would be
+    off = perceive(scene, PerceptionConfig(classifier=ClassifierConfig(top_k=5, centre_points=False)),
+                   workspace=scene.workspace).grasp_points
+    np.testing.assert_array_equal(off.points_world, gp.points_world[: gp.n_top])
 
 
 def test_empty_table_gives_no_grasp_points() -> None:

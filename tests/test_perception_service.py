@@ -34,7 +34,7 @@ def test_perceive_a_simulated_frame(perception, frame, tmp_path):
     scene = perception.call("perception", "perceive", p.PerceiveRequest(frame=frame), expect=p.Scene,
                             request_id="perc-1", timeout=30)
     assert len(scene.segments) == 1
-    assert 1 <= scene.grasp_points.shape[0] <= 20
+    assert 1 <= scene.grasp_points.shape[0] <= 20 + len(scene.segments)  # the top 20, then a centre a segment
     assert scene.plane is not None and scene.plane.normal[2] > 0.95
     seg = scene.segments[0]
     on_object = scene.cloud.points[scene.labels == seg.id]

@@ -24,5 +24,5 @@ def test_kitchen_scene_objects_are_found_on_the_table(seed: int) -> None:
     assert sorted(np.argmin(d_xy, axis=1).tolist()) == list(range(len(positions)))
     assert d_xy.min(axis=1).max() < 0.03
     gp = result.grasp_points
-    assert 0 < len(gp) <= 20 and np.all(gp.segment_ids >= 0)
+    assert 0 < gp.n_top <= 20 and len(gp) <= gp.n_top + len(result.segments) and np.all(gp.segment_ids >= 0)
     assert np.all(result.heights[gp.point_indices] > 0.01)  # on objects, above the table

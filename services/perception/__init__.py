@@ -28,6 +28,7 @@ from .classifier import (
     GraspPoints,
     load_model,
     nms_top_k,
+    segment_centres,
     save_model,
 )
 from .cloud import (
@@ -106,6 +107,7 @@ __all__ = [
     "grasp_point_features",
     "load_model",
     "nms_top_k",
+    "segment_centres",
     "perceive",
     "perceive_geometry",
     "perceive_points",

@@ -26,6 +26,7 @@ __all__ = [
     "GraspPoints",
     "load_model",
     "nms_top_k",
+    "segment_centres",
     "save_model",
 ]
 
@@ -38,24 +39,36 @@ SHIPPED_MODEL_PATH = Path(__file__).parent / "model" / "grasp_points.json"
 @dataclass(frozen=True)
 class ClassifierConfig:
     """Top-k selection: the best ``top_k`` points (seed 000 sec. 3.2: "the highest 20 3-D grasping points"), no
-    two closer than ``nms_radius`` [m], from points scoring at least ``min_score``."""
+    two closer than ``nms_radius`` [m], from points scoring at least ``min_score``.
+
+    ``centre_points``: also one point per segment at the centre of its top face (``segment_centres``: the
+    scored point of the segment within ``top_band`` [m] of its top that lies nearest, in the plane, the mean of
+    those top points), after the top-k and only where no top-k point is within ``nms_radius``. The classifier
+    learned edges and rims; a palm centred over a wide object (a slab, a box from above) needs a point there,
+    and the learned selection still decides whether a grasp from it is any good (docs/architecture.md "Grasp
+    points")."""
 
     top_k: int = 20
     nms_radius: float = 0.025
     min_score: float = 0.0
+    centre_points: bool = True
+    top_band: float = 0.02
 
     def __post_init__(self) -> None:
         if self.top_k < 1 or not (0.0 <= self.nms_radius < 1.0) or not (0.0 <= self.min_score <= 1.0):
             raise ConfigError(f"need top_k >= 1, nms_radius in [0, 1) m, min_score in [0, 1], got {self}")
+        if not (0.0 < self.top_band <= 0.2):
+            raise ConfigError(f"top_band must be in (0, 0.2] m, got {self.top_band}")
 
 
 @dataclass(frozen=True)
 class GraspPoints:
-    """Scored 3-D grasp points, best first.
+    """Scored 3-D grasp points: the classifier's top-k best first, then the segments' centre points (if any).
 
     Attributes:
         points_world: (k, 3) float64 [m]; scores: (k,) P(graspable); segment_ids: (k,) int;
-        point_indices: (k,) int, into the scene cloud; pixels: (k, 2) int (u, v).
+        point_indices: (k,) int, into the scene cloud; pixels: (k, 2) int (u, v);
+        n_top: how many of them are the classifier's top-k (the first ``n_top``; the rest are centre points).
     """
 
     points_world: np.ndarray
@@ -63,6 +76,7 @@ class GraspPoints:
     segment_ids: np.ndarray
     point_indices: np.ndarray
     pixels: np.ndarray
+    n_top: int
 
     def __len__(self) -> int:
         return int(self.scores.shape[0])
@@ -193,4 +207,30 @@ def nms_top_k(p_world: np.ndarray, scores: np.ndarray, k: int, radius: float, mi
         alive[i:] &= d2 >= r2
         alive[i] = False
         start = i + 1
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def segment_centres(p_world: np.ndarray, heights: np.ndarray, point_segment: np.ndarray, candidates: np.ndarray,
+                    band: float) -> np.ndarray:
+    """Per segment (in id order), the index into ``candidates`` of the point at the centre of its top face.
+
+    p_world: (N, 3) [m] and heights (N,) [m] above the support plane of the cloud; point_segment: (N,) segment
+    id, -1 = none; candidates: (M,) indices into the cloud of the points that may be chosen (the scored ones).
+    A segment's top face is its points within ``band`` of its highest point (98th percentile, as
+    ``Segment.top``); its centre is their mean in x, y; the chosen point is the candidate of the segment within
+    the band nearest that centre in x, y. Segments without such a candidate give none. Shape (<= n_segments,).
+    """
+    candidates = np.asarray(candidates, dtype=np.int64)
+    chosen: list[int] = []
+    seg_of = point_segment[candidates]
+    for sid in np.unique(point_segment[point_segment >= 0]):
+        h = heights[point_segment == sid]
+        top = float(np.percentile(h, 98.0))
+        members = (point_segment == sid) & (heights >= top - band)
+        mine = np.flatnonzero((seg_of == sid) & (heights[candidates] >= top - band))
+        if mine.size == 0:
+            continue
+        centre = p_world[members, :2].mean(axis=0)
+        d2 = np.sum((p_world[candidates[mine], :2] - centre) ** 2, axis=1)
+        chosen.append(int(mine[int(np.argmin(d2))]))
     return np.asarray(chosen, dtype=np.int64)

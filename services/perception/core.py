@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .classifier import ClassifierConfig, GraspPointModel, GraspPoints, load_model, nms_top_k
+from .classifier import ClassifierConfig, GraspPointModel, GraspPoints, load_model, nms_top_k, segment_centres
 from .cloud import Cloud, CloudConfig, Workspace, crop, depth_to_cloud, render_depth
 from .errors import ConfigError
 from .features import FeatureConfig, grasp_point_features
@@ -161,6 +161,18 @@ def score_points(
     return indices, model.predict_proba(X)
 
 
+def _new_centres(geometry: SceneGeometry, indices: np.ndarray, p_scored: np.ndarray, best: np.ndarray,
+                 cfg: ClassifierConfig) -> np.ndarray:
+    """The segments' centre points (``segment_centres``, indices into ``indices``) no top-k point (``best``)
+    is within ``cfg.nms_radius`` of."""
+    centres = segment_centres(geometry.cloud.points_world, geometry.heights, geometry.point_segment, indices,
+                              cfg.top_band)
+    if best.size == 0 or centres.size == 0:
+        return centres
+    d2 = np.sum((p_scored[centres, None, :] - p_scored[None, best, :]) ** 2, axis=2)
+    return centres[np.min(d2, axis=1) >= cfg.nms_radius ** 2]
+
+
 def perceive(
     frame: DepthFrameLike,
     config: PerceptionConfig = PerceptionConfig(),
@@ -180,6 +192,9 @@ def perceive(
     cfg = config.classifier
     p_scored = geometry.cloud.points_world[indices]
     best = nms_top_k(p_scored, scores, cfg.top_k, cfg.nms_radius, cfg.min_score)
+    n_top = int(best.size)
+    if cfg.centre_points and indices.size:
+        best = np.concatenate((best, _new_centres(geometry, indices, p_scored, best, cfg)))
     chosen = indices[best]
     grasp_points = GraspPoints(
         p_scored[best].astype(np.float64),
@@ -187,6 +202,7 @@ def perceive(
         geometry.point_segment[chosen].astype(np.int64),
         chosen,
         geometry.cloud.pixels[chosen],
+        n_top,
     )
     for a in (grasp_points.points_world, grasp_points.scores, grasp_points.segment_ids, grasp_points.pixels,
               chosen, indices, scores):

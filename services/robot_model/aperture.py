@@ -7,6 +7,22 @@ closing direction; the fingertips on each side of the palm (+x: F1/F2 on the Bar
 is the finger's distal link) must lie outside the points on that side by a clearance. The opening is then the most closed (smallest-aperture) one that clears and is free of the scene,
 not the fully open hand whose flat fingers clear everything and grasp nothing.
 
+Two forms of "clear" (``SearchConfig.aperture_rule``):
+
+- ``reach`` (``object_extent``, ``finger_bounds``, ``first_clearing``): every point within the fingertips'
+  reach against the distal links' innermost x anywhere along them. Simple, and over-strict where the links
+  slope outwards: an open BarrettHand centred over a slab wider than the knuckle circle fails it although its
+  fingertips hang outside the slab's edges.
+- ``profile`` (``object_profile``, ``finger_profile``, ``first_clearing_profile``): depth by depth. Palm-frame
+  depth (z) is cut into bins ``PROFILE_STEP`` deep; per bin, the object's largest x on each side, and the
+  distal links' innermost x over the part of them that lies in that bin; the fingertips clear where, in every
+  bin that holds some of a distal link, the link is outside the points of that bin and of every shallower bin
+  by the clearance (the object is taken to be at least as wide beyond its points along out as at them: the
+  camera does not see a ball's lower half or a box's far side, and the fingers must not close into them). Points
+  shallower than the distal links (beside the inner links or the palm) are left to the collision checks that
+  follow; an opening whose distal links cross the palm axis (``finger_bounds`` below the clearance) clears
+  nothing, as in ``reach``, so points deeper than the fingertips never see the fingers closed under them.
+
 Numpy on the robot model's hand placements; the extent's pass over (points x poses) is compiled with numba.
 """
 
@@ -17,7 +33,10 @@ import numpy as np
 
 from stairgrasp.services.robot_model.model import RobotModel
 
-__all__ = ["finger_bounds", "first_clearing", "object_extent"]
+__all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "first_clearing",
+           "first_clearing_profile", "object_extent", "object_profile", "profile_edges"]
+
+PROFILE_STEP = 0.005  # [m] the depth bins of the profile rule
 
 
 def _fingertip_geoms(model: RobotModel) -> list[int]:
@@ -144,3 +163,126 @@ def first_clearing(extent: np.ndarray, bounds: np.ndarray, clearance: float) -> 
     -1 where none does."""
     ok = np.all(np.asarray(bounds)[None, :, :] >= np.asarray(extent) + clearance, axis=2)  # (R, O)
     return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+
+
+def profile_edges(max_depth: float, step: float = PROFILE_STEP) -> np.ndarray:
+    """(B + 1,) depth bin edges [m] from 0 past ``max_depth`` in ``step`` steps."""
+    n = int(np.ceil(max(max_depth, step) / step)) + 1
+    return step * np.arange(n + 1, dtype=np.float64)
+
+
+def finger_profile(model: RobotModel, spread: str, opening: float, edges: np.ndarray) -> np.ndarray:
+    """(B, 2) [m]: per depth bin [edges[b], edges[b + 1]) of the palm frame (z = out), the innermost x of the
+    distal links on the +x side of the palm axis (along +x) and on the -x side (along -x) over their parts in
+    that bin; +inf in bins no distal link reaches (side as in ``finger_bounds``). A capsule is its axis sampled
+    every millimetre or so, each sample standing for the ball of the radius around it; any other shape is its
+    local AABB taken as one block over its whole depth range (coarser, never less strict)."""
+    edges = np.asarray(edges, dtype=np.float64)
+    geoms = model.hand_geometries()
+    open_place = model.hand_placements(model.hand.joint_values(spread, 0.0))
+    place = model.hand_placements(model.hand.joint_values(spread, opening))
+    profile = np.full((edges.size - 1, 2), np.inf)
+    for j in _fingertip_geoms(model):
+        local, r = _local_points(geoms[j])
+        side = 0 if open_place[j, 0, 3] >= 0.0 else 1
+        sign = 1.0 if side == 0 else -1.0
+        if r > 0.0:  # a capsule: its axis densely sampled
+            n = max(2, int(np.ceil(np.linalg.norm(local[0] - local[1]) / 0.001)) + 1)
+            core = local[1] + np.linspace(0.0, 1.0, n)[:, None] * (local[0] - local[1])
+            x = sign * (core @ place[j, 0, :3] + place[j, 0, 3]) - r
+            z = core @ place[j, 2, :3] + place[j, 2, 3]
+            lo, hi = z - r, z + r
+        else:  # a block: its innermost x over its whole depth range
+            x_all = sign * (local @ place[j, 0, :3] + place[j, 0, 3])
+            z_all = local @ place[j, 2, :3] + place[j, 2, 3]
+            x, lo, hi = np.array([x_all.min()]), np.array([z_all.min()]), np.array([z_all.max()])
+        for b in range(edges.size - 1):
+            inside = (hi >= edges[b]) & (lo < edges[b + 1])
+            if inside.any():
+                profile[b, side] = min(profile[b, side], float(x[inside].min()))
+    return profile
+
+
+def object_profile(points_world: np.ndarray, T_world_palm: np.ndarray, edges: np.ndarray,
+                   half_width: float) -> np.ndarray:
+    """(R, B, 2) [m]: per palm pose (R, 4, 4) and depth bin [edges[b], edges[b + 1]) (uniform bins from 0), the
+    largest palm-frame +x and -x of the points (N, 3) [m] in that bin with ``|y| <= half_width``; -inf in bins
+    without points. Points behind the palm (z < 0) or below the last edge are not counted."""
+    P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
+    edges = np.asarray(edges, dtype=np.float64)
+    out = np.full((T.shape[0], edges.size - 1, 2), -np.inf)
+    if P.shape[0] == 0 or T.shape[0] == 0:
+        return out
+    t, ax, ay, az = T[:, :3, 3], T[:, :3, 0], T[:, :3, 1], T[:, :3, 2]
+    z, y, x = P @ az.T, P @ ay.T, P @ ax.T
+    _profile_pass(z, y, x, np.sum(t * az, axis=1), np.sum(t * ay, axis=1), np.sum(t * ax, axis=1),
+                  float(edges[1] - edges[0]), float(half_width), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _profile_pass(z: np.ndarray, y: np.ndarray, x: np.ndarray, tz: np.ndarray, ty: np.ndarray, tx: np.ndarray,
+                  step: float, half_width: float, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``object_profile``'s pass: per point i (N,) and pose r (R,), the point's bin ``floor(z / step)``
+    takes the running maxima of x and -x (``out`` (R, B, 2), -inf on entry)."""
+    n_points, n_rows = z.shape
+    n_bins = out.shape[1]
+    for i in range(n_points):
+        for r in range(n_rows):
+            zz = z[i, r] - tz[r]
+            if zz < 0.0:
+                continue
+            b = int(zz / step)
+            if b >= n_bins:
+                continue
+            if abs(y[i, r] - ty[r]) > half_width:
+                continue
+            xx = x[i, r] - tx[r]
+            if xx > out[r, b, 0]:
+                out[r, b, 0] = xx
+            if -xx > out[r, b, 1]:
+                out[r, b, 1] = -xx
+
+
+def first_clearing_profile(profile: np.ndarray, fingers: np.ndarray, bounds: np.ndarray,
+                           clearance: float) -> np.ndarray:
+    """(R,) index into the openings (closed towards open) of the first opening whose distal links clear the
+    object's ``profile`` (R, B, 2) in every depth bin they occupy (``fingers`` (O, B, 2), ``finger_profile``
+    per opening) by ``clearance`` [m], among the openings whose links do not cross the palm axis (``bounds``
+    (O, 2) >= ``clearance``, ``finger_bounds`` per opening; -inf for openings outside the joint limits);
+    -1 where none does."""
+    fingers = np.asarray(fingers, dtype=np.float64)
+    usable = np.all(np.asarray(bounds) >= clearance, axis=1)  # (O,)
+    ok = np.all(fingers[None, :, :, :] >= np.asarray(profile)[:, None, :, :] + clearance, axis=(2, 3))  # (R, O)
+    ok &= usable[None, :]
+    return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+
+
+def clearing_starts(points_world: np.ndarray, T_world_palm: np.ndarray, table: object, spreads: tuple[str, ...],
+                    half_width: float, rule: str, clearance: float) -> np.ndarray:
+    """(R, S) index into the table's openings of the most closed opening at which the fingertips clear the
+    target's points (N, 3) [m] at each palm pose (R, 4, 4), per spread; -1 where none does. ``table``: the
+    search's ``HandTable`` (``bounds``, ``reaches``, and for ``rule == "profile"`` ``edges`` and
+    ``profiles``); ``rule``: ``profile`` or ``reach`` (module docstring)."""
+    T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
+    start = np.full((T.shape[0], len(spreads)), -1, dtype=np.int64)
+    if rule == "profile":
+        # what lies beyond the points along out is unseen (the far side, the part below an object's widest
+        # section): take it as at least as wide as the points in front of it
+        edges = table.edges  # type: ignore[attr-defined]
+        profile = np.maximum.accumulate(object_profile(points_world, T, edges, half_width), axis=1)
+        for s, spread in enumerate(spreads):
+            start[:, s] = first_clearing_profile(profile, table.profiles[spread],  # type: ignore[attr-defined]
+                                                 table.bounds[spread], clearance)  # type: ignore[attr-defined]
+        return start
+    if rule != "reach":
+        raise ValueError(f"aperture rule must be 'profile' or 'reach', got {rule!r}")
+    # one extent for all spreads: at every opening some spread's fingertips could clear (the larger bounds per
+    # side); an opening that cannot clear for a spread fails that spread's test whatever its extent
+    bounds_any = np.max(np.stack([table.bounds[spread] for spread in spreads]), axis=0)  # type: ignore[attr-defined]
+    reaches = table.reaches  # type: ignore[attr-defined]
+    extent = object_extent(points_world, T, reaches, half_width, bounds_any, clearance)
+    for s, spread in enumerate(spreads):
+        start[:, s] = first_clearing(extent, table.bounds[spread], clearance)  # type: ignore[attr-defined]
+    return start

@@ -63,6 +63,10 @@ class SearchConfig:
         aperture_clearance: the fingertips must clear the target's points within their reach by this much
             on each side of the palm, across the closing direction, at the chosen opening [m] (one octree
             cell and the camera's noise; ``robot_model.aperture``).
+        aperture_rule: how "the fingertips clear the target" is judged (``robot_model.aperture``): ``profile``
+            (default) depth by depth, the distal links against the points at their own depth; ``reach``
+            every point within the fingertips' reach against the links' innermost point (the rule before
+            the fifth session; it rejects an open hand centred over anything wider than its knuckle circle).
         opening_relax: from the most closed opening that clears the object, at most this many opening steps
             towards open are tried for a collision-free hand (2: 0.2 of the opening range); the fingers then
             stay near the tightest aperture that clears, never open flat by default.
@@ -85,6 +89,7 @@ class SearchConfig:
     contact_margin: float = CONTACT_MARGIN
     distinct_directions: bool = True
     aperture_clearance: float = 0.01
+    aperture_rule: str = "profile"
     opening_relax: int = 2
     max_object_points: int = 256
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_solutions=1, n_random_seeds=1))
@@ -94,6 +99,8 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if self.mode not in ("naive", "roll", "full"):
             raise SearchError(f"mode must be 'naive', 'roll' or 'full', got {self.mode!r}")
+        if self.aperture_rule not in ("profile", "reach"):
+            raise SearchError(f"aperture_rule must be 'profile' or 'reach', got {self.aperture_rule!r}")
         require_positive(self, ("step_deg",), SearchError)
         require_finite(self, ("yaw_deg", "pitch_deg", "roll_deg"), SearchError)
         for name in ("yaw_deg", "pitch_deg", "roll_deg"):

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
-from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
+from stairgrasp.services.robot_model.aperture import clearing_starts
 from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
@@ -267,7 +267,8 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
                      segment_ids: np.ndarray | None, cloud: np.ndarray | None, labels: np.ndarray | None,
                      spreads: tuple[str, ...], table: HandTable, config: SearchConfig) -> np.ndarray:
     """(R, S) index into the openings of the most closed opening whose fingertips clear the target's points
-    within their reach, across the closing direction, by ``config.aperture_clearance``; -1 where none does.
+    across the closing direction by ``config.aperture_clearance`` under ``config.aperture_rule``
+    (``aperture.clearing_starts``); -1 where none does.
     The target of a row is its grasp point's segment in ``cloud`` / ``labels`` (the grasp point alone when
     these are not given)."""
     n_rows = len(point_of_row)
@@ -278,7 +279,6 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
     cloud_pts = None if cloud is None else np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
     label_arr = None if labels is None else np.asarray(labels).reshape(-1)
     by_target: dict[int, np.ndarray] = {}
-    bounds_any = np.max(np.stack([table.bounds[spread] for spread in spreads]), axis=0)  # (O, 2)
     for k in np.unique(point_of_row).tolist():
         seg = int(segment_ids[k]) if have_segments else -1
         key = seg if seg >= 0 else -1 - k
@@ -290,12 +290,8 @@ def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.nda
             else:
                 by_target[key] = points[k][None, :]
         rows = np.flatnonzero(point_of_row == k)
-        # one extent for all spreads: at every opening some spread's fingertips could clear (the larger bounds
-        # per side); an opening that cannot clear for a spread fails that spread's test whatever its extent
-        extent = object_extent(by_target[key], T_world_palm[rows], table.reaches, model.hand.grasp_sphere.radius,
-                               bounds_any, config.aperture_clearance)
-        for s, spread in enumerate(spreads):
-            start[rows, s] = first_clearing(extent, table.bounds[spread], config.aperture_clearance)
+        start[rows] = clearing_starts(by_target[key], T_world_palm[rows], table, spreads,
+                                      model.hand.grasp_sphere.radius, config.aperture_rule, config.aperture_clearance)
     return start
 
 

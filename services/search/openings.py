@@ -17,7 +17,7 @@ import weakref
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel
-from stairgrasp.services.robot_model.aperture import finger_bounds
+from stairgrasp.services.robot_model.aperture import finger_bounds, finger_profile, profile_edges
 from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
 
 __all__ = ["HandTable", "free_openings", "smallest_opening"]
@@ -164,7 +164,9 @@ class HandTable:
     """Per hand configuration: q_hand, the hand geoms' palm-frame placements, and per geom a cache key made
     of the hand joint values that move it (so a geom the spread does not move is checked once per opening);
     per spread the fingertip bounds (O, 2) [m] at each opening (``aperture.finger_bounds``; -inf where the
-    opening is outside the joint limits) and per opening the fingertip reach along out [m]."""
+    opening is outside the joint limits), per spread the distal links' depth profile (O, B, 2) [m] on the depth
+    bins ``edges`` (``aperture.finger_profile``; -inf outside the joint limits) and per opening the fingertip
+    reach along out [m]."""
 
     @classmethod
     def of(cls, model: RobotModel, spreads: tuple[str, ...], openings: tuple[float, ...]) -> "HandTable":
@@ -191,6 +193,11 @@ class HandTable:
         self.bounds = {s: np.array([finger_bounds(model, s, o) if (s, o) in self.entries else (-np.inf, -np.inf)
                                     for o in openings]) for s in spreads}
         self.reaches = np.array([model.hand.fingertip_extension(o) for o in openings])
+        # bins down to the deepest a distal link gets at any opening (the reach interpolates; take a margin)
+        self.edges = profile_edges(float(self.reaches.max()) + 0.05)
+        blocked = np.full((self.edges.size - 1, 2), -np.inf)
+        self.profiles = {s: np.array([finger_profile(model, s, o, self.edges) if (s, o) in self.entries else blocked
+                                      for o in openings]) for s in spreads}
 
 
 _TABLES: "weakref.WeakKeyDictionary[RobotModel, dict[tuple, HandTable]]" = weakref.WeakKeyDictionary()

@@ -22,7 +22,7 @@ from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from .config import SearchConfig
 from .directions import palm_matches
 from .openings import HandTable, smallest_opening
-from stairgrasp.services.robot_model.aperture import first_clearing, object_extent
+from stairgrasp.services.robot_model.aperture import clearing_starts
 from .result import SearchResult
 
 __all__ = ["configure_poses"]
@@ -98,10 +98,10 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
             if model.arm_in_collision(q_open, obstacle):
                 continue
             placed = True
-            for spread in hand.spread_names:
-                extent = object_extent(obj, T_palm[None], table.reaches, hand.grasp_sphere.radius,
-                                       table.bounds[spread], config.aperture_clearance)
-                start = int(first_clearing(extent, table.bounds[spread], config.aperture_clearance)[0])
+            starts = clearing_starts(obj, T_palm[None], table, hand.spread_names, hand.grasp_sphere.radius,
+                                     config.aperture_rule, config.aperture_clearance)[0]
+            for s_k, spread in enumerate(hand.spread_names):
+                start = int(starts[s_k])
                 if start < 0:
                     counts["too_wide"] += 1
                     continue
