@@ -54,7 +54,7 @@ def test_search_checks_the_close_pose_over_the_standoff_grid(box_search) -> None
     model = robot.model
     assert r.candidates, r.funnel
     grid = cfg.standoffs(model.hand_front_extent())
-    assert grid[0] == pytest.approx(model.hand_front_extent()) and len(grid) == 3
+    assert grid[0] == pytest.approx(model.hand_front_extent()) and len(grid) == len(cfg.standoff_gaps) == 4
     for c in r.candidates:
         T = model.fk(model.q_full(c.q_arm, c.q_hand), model.palm_frame_id)
         np.testing.assert_allclose(T, c.T_world_palm, atol=1e-9)  # the pose the hand closes at

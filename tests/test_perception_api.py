@@ -76,6 +76,7 @@ def test_each_segment_gets_a_point_at_the_centre_of_its_top(scene) -> None:
         scored = result.scored_indices[face[result.scored_indices]]
         d = np.linalg.norm(result.cloud.points_world[scored, :2] - centre, axis=1)
         assert np.linalg.norm(gp.points_world[k, :2] - centre) == pytest.approx(d.min())
+        assert d.min() <= cfg.centre_tolerance
         assert np.min(np.linalg.norm(p_top - gp.points_world[k], axis=1)) >= cfg.nms_radius
         np.testing.assert_array_equal(gp.scores[k], result.scores[result.scored_indices == gp.point_indices[k]])
     assert len(set(gp.segment_ids[centres].tolist())) == centres.size  # at most one a segment
@@ -119,3 +120,27 @@ def test_a_client_cloud_is_perceived_like_the_frame_it_came_from(scene) -> None:
                         workspace=scene.workspace)
     assert len(a.segments) == len(b.segments)
     np.testing.assert_allclose(a.grasp_points.points_world, b.grasp_points.points_world, atol=1e-4)
+
+
+def test_a_top_face_with_an_empty_centre_gives_no_centre_point() -> None:
+    """``segment_centres`` on synthetic segments: a slab's top gives the point nearest its middle; a ring's top
+    (the hole in the middle) and two blocks of one height side by side (one segment, as touching objects
+    give) give none; points off the top face are never chosen."""
+    rng = np.random.default_rng(4)
+    slab = np.c_[rng.uniform(-0.18, 0.18, 800), rng.uniform(-0.11, 0.11, 800), np.full(800, 0.08)]
+    side = np.c_[np.full(200, -0.11), rng.uniform(-0.11, 0.11, 200), rng.uniform(0.0, 0.08, 200)][:, [1, 0, 2]]
+    a = rng.uniform(0, 2 * np.pi, 600)
+    ring = np.c_[0.18 * np.cos(a), 0.18 * np.sin(a), np.full(600, 0.05)] + [1.0, 0.0, 0.0]
+    blocks = np.c_[rng.uniform(-0.03, 0.03, 400), rng.uniform(-0.03, 0.03, 400), np.full(400, 0.06)]
+    blocks[:200, 0] += 0.08
+    blocks[200:, 0] -= 0.08
+    blocks += [0.0, 1.0, 0.0]
+    P = np.vstack((slab, side, ring, blocks))
+    labels = np.r_[np.zeros(1000, int), np.ones(600, int), np.full(400, 2)]
+    heights = P[:, 2].copy()
+    got = perception.segment_centres(P, heights, labels, np.arange(len(P)), 0.02, 0.015)
+    middle = slab[:, :2].mean(axis=0)  # the top face's mean (the side's points lie below the band)
+    assert got.tolist() == [int(np.argmin(np.linalg.norm(slab[:, :2] - middle, axis=1)))]
+    assert np.linalg.norm(P[got[0], :2]) < 0.015 and heights[got[0]] == pytest.approx(0.08)
+    # without the tolerance every segment gives its nearest top point, the hole's and the gap's included
+    assert len(perception.segment_centres(P, heights, labels, np.arange(len(P)), 0.02)) == 3

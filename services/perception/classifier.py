@@ -43,7 +43,9 @@ class ClassifierConfig:
 
     ``centre_points``: also one point per segment at the centre of its top face (``segment_centres``: the
     scored point of the segment within ``top_band`` [m] of its top that lies nearest, in the plane, the mean of
-    those top points), after the top-k and only where no top-k point is within ``nms_radius``. The classifier
+    those top points, if it lies within ``centre_tolerance`` [m] of it: a top face whose centre is empty (a
+    ring's hole, an L's inside corner, two touching objects of one height) gives none), after the top-k and
+    only where no top-k point is within ``nms_radius``. The classifier
     learned edges and rims; a palm centred over a wide object (a slab, a box from above) needs a point there,
     and the learned selection still decides whether a grasp from it is any good (docs/architecture.md "Grasp
     points")."""
@@ -53,12 +55,13 @@ class ClassifierConfig:
     min_score: float = 0.0
     centre_points: bool = True
     top_band: float = 0.02
+    centre_tolerance: float = 0.015
 
     def __post_init__(self) -> None:
         if self.top_k < 1 or not (0.0 <= self.nms_radius < 1.0) or not (0.0 <= self.min_score <= 1.0):
             raise ConfigError(f"need top_k >= 1, nms_radius in [0, 1) m, min_score in [0, 1], got {self}")
-        if not (0.0 < self.top_band <= 0.2):
-            raise ConfigError(f"top_band must be in (0, 0.2] m, got {self.top_band}")
+        if not (0.0 < self.top_band <= 0.2) or not (0.0 < self.centre_tolerance <= 0.2):
+            raise ConfigError(f"top_band and centre_tolerance must be in (0, 0.2] m, got {self}")
 
 
 @dataclass(frozen=True)
@@ -211,14 +214,15 @@ def nms_top_k(p_world: np.ndarray, scores: np.ndarray, k: int, radius: float, mi
 
 
 def segment_centres(p_world: np.ndarray, heights: np.ndarray, point_segment: np.ndarray, candidates: np.ndarray,
-                    band: float) -> np.ndarray:
+                    band: float, tolerance: float = np.inf) -> np.ndarray:
     """Per segment (in id order), the index into ``candidates`` of the point at the centre of its top face.
 
     p_world: (N, 3) [m] and heights (N,) [m] above the support plane of the cloud; point_segment: (N,) segment
     id, -1 = none; candidates: (M,) indices into the cloud of the points that may be chosen (the scored ones).
     A segment's top face is its points within ``band`` of its highest point (98th percentile, as
     ``Segment.top``); its centre is their mean in x, y; the chosen point is the candidate of the segment within
-    the band nearest that centre in x, y. Segments without such a candidate give none. Shape (<= n_segments,).
+    the band nearest that centre in x, y, if it is within ``tolerance`` [m] of it. Segments without such a
+    candidate give none. Shape (<= n_segments,).
     """
     candidates = np.asarray(candidates, dtype=np.int64)
     chosen: list[int] = []
@@ -232,5 +236,7 @@ def segment_centres(p_world: np.ndarray, heights: np.ndarray, point_segment: np.
             continue
         centre = p_world[members, :2].mean(axis=0)
         d2 = np.sum((p_world[candidates[mine], :2] - centre) ** 2, axis=1)
-        chosen.append(int(mine[int(np.argmin(d2))]))
+        k = int(np.argmin(d2))
+        if d2[k] <= tolerance * tolerance:
+            chosen.append(int(mine[k]))
     return np.asarray(chosen, dtype=np.int64)

@@ -26,8 +26,10 @@ __all__ = ["CONTACT_MARGIN", "STANDOFF_GAPS", "Candidate", "Funnel", "standoff_g
 CONTACT_MARGIN = 0.01
 
 # the searched gaps between the palm side (palm, knuckles) and the surface at the close pose [m]: touching,
-# 1.5 cm and 3.5 cm back (docs/architecture.md "The grasp contract": no single standoff fits every object)
-STANDOFF_GAPS = (0.0, 0.015, 0.035)
+# 1.5, 2.5 and 3.5 cm back (docs/architecture.md "The standoff is searched": no single standoff fits every
+# object; 2.5 cm since the fifth session: an open hand straddling a wide slab needs its fingertips below the top
+# yet clear of the edges, bench single 38% -> 40% held)
+STANDOFF_GAPS = (0.0, 0.015, 0.025, 0.035)
 
 
 def standoff_grid(front_extent: float, gaps: tuple[float, ...] = STANDOFF_GAPS) -> np.ndarray:
