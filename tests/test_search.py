@@ -143,7 +143,7 @@ def test_kept_candidates_are_at_their_points_feasible_and_minimally_open(arm7, l
 def test_funnel_accounts_for_every_combination(full_on_lone_box) -> None:
     f = full_on_lone_box.funnel
     assert f.targets == 3 and f.directions == 3 * (7 * 3 + 1)  # straight down (pitch 90) is one direction
-    assert f.standoffs == 3 * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
+    assert f.standoffs == len(SearchConfig().standoff_gaps) * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
     assert f.kept + f.no_free_opening + f.too_wide == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
     assert f.kept == len(full_on_lone_box.candidates)
@@ -165,7 +165,8 @@ def test_out_of_reach_point_yields_nothing_and_counts_ik_failures(arm7, lone_box
     for mode in ("naive", "full"):
         r = expand(far, lone_box, arm7, config=SearchConfig(mode=mode))
         assert r.candidates == ()
-        assert r.funnel.ik_failed == r.funnel.standoffs == 3 * r.funnel.directions > 0
+        n_gaps = len(SearchConfig().standoff_gaps)
+        assert r.funnel.ik_failed == r.funnel.standoffs == n_gaps * r.funnel.directions > 0
 
 
 def test_naive_roll_full_counts_grow(arm7) -> None:
