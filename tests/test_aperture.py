@@ -320,3 +320,18 @@ def test_an_open_hand_straddles_a_slab_the_reach_rule_turns_away(hand_table) -> 
     obstacle = obstacle_from_points(slab, 0.01)
     placements = model.hand_placements(model.hand.joint_values("power", opening))
     assert not any(model.hand_geom_hits(T, placements[j], j, obstacle, 0.0) for j in range(len(placements)))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_clearing_equals_the_array_rule(seed: int) -> None:
+    rng = np.random.default_rng(40 + seed)
+    n_rows, n_open, n_bins = int(rng.integers(1, 60)), int(rng.integers(1, 12)), int(rng.integers(1, 30))
+    profile = rng.uniform(-0.05, 0.15, (n_rows, n_bins, 2))
+    profile[rng.random(profile.shape) < 0.4] = -np.inf  # empty bins
+    fingers = rng.uniform(0.0, 0.16, (n_open, n_bins, 2))
+    fingers[rng.random(fingers.shape) < 0.5] = np.inf  # bins no link reaches
+    bounds = rng.uniform(-0.02, 0.12, (n_open, 2))
+    bounds[rng.random(n_open) < 0.2] = -np.inf  # outside the joint limits
+    ok = np.all(fingers[None] >= profile[:, None] + 0.01, axis=(2, 3)) & np.all(bounds >= 0.01, axis=1)[None]
+    want = np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+    np.testing.assert_array_equal(first_clearing_profile(profile, fingers, bounds, 0.01), want)

@@ -251,12 +251,41 @@ def first_clearing_profile(profile: np.ndarray, fingers: np.ndarray, bounds: np.
     object's ``profile`` (R, B, 2) in every depth bin they occupy (``fingers`` (O, B, 2), ``finger_profile``
     per opening) by ``clearance`` [m], among the openings whose links do not cross the palm axis (``bounds``
     (O, 2) >= ``clearance``, ``finger_bounds`` per opening; -inf for openings outside the joint limits);
-    -1 where none does."""
-    fingers = np.asarray(fingers, dtype=np.float64)
+    -1 where none does. The same answer as ``all(fingers[None] >= profile[:, None] + clearance, axis=(2, 3))``
+    and the first True (compiled, ``_clearing_pass``: the bins each opening's links occupy, stopping at the
+    first that fails)."""
+    profile = np.ascontiguousarray(profile, dtype=np.float64)
+    fingers = np.ascontiguousarray(fingers, dtype=np.float64)
     usable = np.all(np.asarray(bounds) >= clearance, axis=1)  # (O,)
-    ok = np.all(fingers[None, :, :, :] >= np.asarray(profile)[:, None, :, :] + clearance, axis=(2, 3))  # (R, O)
-    ok &= usable[None, :]
-    return np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+    occupied = [np.flatnonzero(np.any(np.isfinite(fingers[o]), axis=1)) for o in range(fingers.shape[0])]
+    starts = np.cumsum([0] + [len(b) for b in occupied]).astype(np.int64)
+    bins = np.concatenate(occupied).astype(np.int64) if occupied else np.zeros(0, np.int64)
+    out = np.full(profile.shape[0], -1, dtype=np.int64)
+    _clearing_pass(profile, fingers, usable, bins, starts, float(clearance), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearing_pass(profile: np.ndarray, fingers: np.ndarray, usable: np.ndarray, bins: np.ndarray,
+                   starts: np.ndarray, clearance: float, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``first_clearing_profile``'s loop: per row, the openings in order; an opening clears when, in each bin
+    its links occupy (``bins[starts[o]:starts[o + 1]]``), both sides' link value is >= the row's value +
+    ``clearance`` (a -inf profile value always passes, a +inf link value too)."""
+    n_rows = profile.shape[0]
+    n_open = fingers.shape[0]
+    for r in range(n_rows):
+        for o in range(n_open):
+            if not usable[o]:
+                continue
+            ok = True
+            for k in range(starts[o], starts[o + 1]):
+                b = bins[k]
+                if fingers[o, b, 0] < profile[r, b, 0] + clearance or fingers[o, b, 1] < profile[r, b, 1] + clearance:
+                    ok = False
+                    break
+            if ok:
+                out[r] = o
+                break
 
 
 def clearing_starts(points_world: np.ndarray, T_world_palm: np.ndarray, table: object, spreads: tuple[str, ...],
