@@ -16,6 +16,7 @@ from stairgrasp.services.perception import (
 )
 from stairgrasp.adapters.stair2.camera import ToFConfig, camera_pose_looking_at, intrinsics
 from stairgrasp.clients.training.perception import random_scene, render_scene
+from stairgrasp.services.perception.segment import describe_segment
 
 
 def test_all_names_resolve() -> None:
@@ -138,9 +139,10 @@ def test_a_top_face_with_an_empty_centre_gives_no_centre_point() -> None:
     P = np.vstack((slab, side, ring, blocks))
     labels = np.r_[np.zeros(1000, int), np.ones(600, int), np.full(400, 2)]
     heights = P[:, 2].copy()
-    got = perception.segment_centres(P, heights, labels, np.arange(len(P)), 0.02, 0.015)
+    segments = [describe_segment(k, np.flatnonzero(labels == k), P, heights) for k in range(3)]
+    got = perception.segment_centres(P, heights, labels, segments, np.arange(len(P)), 0.02, 0.015)
     middle = slab[:, :2].mean(axis=0)  # the top face's mean (the side's points lie below the band)
     assert got.tolist() == [int(np.argmin(np.linalg.norm(slab[:, :2] - middle, axis=1)))]
     assert np.linalg.norm(P[got[0], :2]) < 0.015 and heights[got[0]] == pytest.approx(0.08)
     # without the tolerance every segment gives its nearest top point, the hole's and the gap's included
-    assert len(perception.segment_centres(P, heights, labels, np.arange(len(P)), 0.02)) == 3
+    assert len(perception.segment_centres(P, heights, labels, segments, np.arange(len(P)), 0.02)) == 3

@@ -143,7 +143,8 @@ def test_kept_candidates_are_at_their_points_feasible_and_minimally_open(arm7, l
 def test_funnel_accounts_for_every_combination(full_on_lone_box) -> None:
     f = full_on_lone_box.funnel
     assert f.targets == 3 and f.directions == 3 * (7 * 3 + 1)  # straight down (pitch 90) is one direction
-    assert f.standoffs == len(SearchConfig().standoff_gaps) * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
+    n_gaps = len(SearchConfig().standoff_gaps)
+    assert f.standoffs == n_gaps * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
     assert f.kept + f.no_free_opening + f.too_wide == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
     assert f.kept == len(full_on_lone_box.candidates)

@@ -28,8 +28,8 @@ from .classifier import (
     GraspPoints,
     load_model,
     nms_top_k,
-    segment_centres,
     save_model,
+    segment_centres,
 )
 from .cloud import (
     Cloud,

@@ -11,12 +11,17 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ConfigError, ModelError
+
+if TYPE_CHECKING:
+    from .segment import Segment
 
 __all__ = [
     "MODEL_FORMAT",
@@ -213,26 +218,25 @@ def nms_top_k(p_world: np.ndarray, scores: np.ndarray, k: int, radius: float, mi
     return np.asarray(chosen, dtype=np.int64)
 
 
-def segment_centres(p_world: np.ndarray, heights: np.ndarray, point_segment: np.ndarray, candidates: np.ndarray,
-                    band: float, tolerance: float = np.inf) -> np.ndarray:
-    """Per segment (in id order), the index into ``candidates`` of the point at the centre of its top face.
+def segment_centres(p_world: np.ndarray, heights: np.ndarray, point_segment: np.ndarray,
+                    segments: Sequence[Segment], candidates: np.ndarray, band: float,
+                    tolerance: float = np.inf) -> np.ndarray:
+    """Per segment (in the order of ``segments``), the index into ``candidates`` of the point at the centre of
+    its top face.
 
     p_world: (N, 3) [m] and heights (N,) [m] above the support plane of the cloud; point_segment: (N,) segment
     id, -1 = none; candidates: (M,) indices into the cloud of the points that may be chosen (the scored ones).
-    A segment's top face is its points within ``band`` of its highest point (98th percentile, as
-    ``Segment.top``); its centre is their mean in x, y; the chosen point is the candidate of the segment within
-    the band nearest that centre in x, y, if it is within ``tolerance`` [m] of it. Segments without such a
-    candidate give none. Shape (<= n_segments,).
+    A segment's top face is its points within ``band`` of its ``Segment.top``; its centre is their mean in x, y;
+    the chosen point is the candidate of the segment within the band nearest that centre in x, y, if it is
+    within ``tolerance`` [m] of it. Segments without such a candidate give none. Shape (<= n_segments,).
     """
     candidates = np.asarray(candidates, dtype=np.int64)
     chosen: list[int] = []
     seg_of = point_segment[candidates]
-    for sid in np.unique(point_segment[point_segment >= 0]):
-        h = heights[point_segment == sid]
-        top = float(np.percentile(h, 98.0))
-        members = (point_segment == sid) & (heights >= top - band)
-        mine = np.flatnonzero((seg_of == sid) & (heights[candidates] >= top - band))
-        if mine.size == 0:
+    for seg in segments:
+        members = seg.indices[heights[seg.indices] >= seg.top - band]
+        mine = np.flatnonzero((seg_of == seg.id) & (heights[candidates] >= seg.top - band))
+        if mine.size == 0 or members.size == 0:
             continue
         centre = p_world[members, :2].mean(axis=0)
         d2 = np.sum((p_world[candidates[mine], :2] - centre) ** 2, axis=1)

@@ -165,8 +165,8 @@ def _new_centres(geometry: SceneGeometry, indices: np.ndarray, p_scored: np.ndar
                  cfg: ClassifierConfig) -> np.ndarray:
     """The segments' centre points (``segment_centres``, indices into ``indices``) no top-k point (``best``)
     is within ``cfg.nms_radius`` of."""
-    centres = segment_centres(geometry.cloud.points_world, geometry.heights, geometry.point_segment, indices,
-                              cfg.top_band, cfg.centre_tolerance)
+    centres = segment_centres(geometry.cloud.points_world, geometry.heights, geometry.point_segment,
+                              geometry.segments, indices, cfg.top_band, cfg.centre_tolerance)
     if best.size == 0 or centres.size == 0:
         return centres
     d2 = np.sum((p_scored[centres, None, :] - p_scored[None, best, :]) ** 2, axis=2)
