@@ -117,3 +117,29 @@ def test_config_is_validated() -> None:
         SRSConfig(seed_weights=(1.0, 2.0))
     assert SphericalWristIK.from_model(toy_arm(5).ik_model, toy_arm(5).ik_palm_frame_id, np.zeros(5),
                                        np.ones(5)) is None
+
+
+def test_compiled_solve_is_the_numpy_solve(wam: RobotModel) -> None:
+    """``srs_kernel`` (the default) and the numpy form pick the same branch for every target: reachable ones,
+    ones perturbed off the reachable set (the q3 grid's retry) and ones out of reach, from home and random
+    seeds; the compiled palm check (product of exponentials) agrees with pinocchio's FK."""
+    from stairgrasp.services.robot_model.srs_kernel import palm_rows
+
+    rng = np.random.default_rng(22)
+    q_true, P, O = fk_targets(wam, rng, 600)
+    P = P + rng.normal(0.0, 0.05, P.shape) * (np.arange(600) % 3 == 1)[:, None]
+    P[::7] += 2.0  # out of reach
+    O = O + rng.normal(0.0, 0.3, O.shape) * (np.arange(600) % 3 == 2)[:, None]
+    O /= np.linalg.norm(O, axis=1, keepdims=True)
+    seeds = np.tile(wam.home_q_arm, (600, 1))
+    seeds[300:] = rng.uniform(wam.arm_lower, wam.arm_upper, (300, 7))
+    ik = wam.closed_form_ik
+    q_c, ok_c = ik.solve(P, O, seeds)
+    q_n, ok_n = ik.solve(P, O, seeds, compiled=False)
+    np.testing.assert_array_equal(ok_c, ok_n)
+    assert 0.3 < ok_c.mean() < 0.95  # both kinds of target occur
+    np.testing.assert_allclose(q_c, q_n, atol=1e-9)
+    p, z = palm_rows(q_true, ik.axes, ik.origins, ik.p0, ik.z0)
+    T = np.array([wam.fk_arm(x) for x in q_true])
+    np.testing.assert_allclose(p, T[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(z, T[:, :3, 2], atol=1e-12)

@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from stairgrasp.services.robot_model.errors import RobotModelError
+from stairgrasp.services.robot_model.srs_kernel import palm_rows, solve_rows
 
 __all__ = ["SRSConfig", "SphericalWristIK", "joint_axis"]
 
@@ -145,6 +146,13 @@ class SphericalWristIK:
         self._wraps = [np.array([2 * np.pi * k for k in (0, -1, 1, -2, 2)
                                  if lower[j] <= np.pi + 2 * np.pi * k and upper[j] >= -np.pi + 2 * np.pi * k])
                        for j in range(6)]
+        self._wrap_table = np.zeros((6, 5))  # the same, padded, for the compiled solve
+        for j, offsets in enumerate(self._wraps):
+            self._wrap_table[j, :len(offsets)] = offsets
+        self._n_wraps = np.array([len(o) for o in self._wraps], dtype=np.int64)
+        data = ik_model.createData()
+        pin.framesForwardKinematics(ik_model, data, np.zeros(7))
+        self.p0 = data.oMf[palm_frame_id].translation.copy()  # (3,) palm origin at q = 0
 
     @classmethod
     def from_model(cls, ik_model: pin.Model, palm_frame_id: int, lower: np.ndarray, upper: np.ndarray,
@@ -176,18 +184,30 @@ class SphericalWristIK:
         if np.linalg.norm(np.cross(axes[0], axes[1])) < 1e-6 or np.linalg.norm(np.cross(axes[4], axes[5])) < 1e-6:
             return None
         L = float((p0 - W) @ z0)
+        # the compiled check of each solution (``srs_kernel.palm_rows``, the product of exponentials of these
+        # axes) must be pinocchio's forward kinematics: compared here on random configurations
+        q_test = np.random.default_rng(0).uniform(-np.pi, np.pi, (32, 7))
+        p_poe, z_poe = palm_rows(q_test, axes, origins, p0, z0)
+        for q, p, z in zip(q_test, p_poe, z_poe):
+            pin.framesForwardKinematics(ik_model, data, q)
+            M = data.oMf[palm_frame_id]
+            if np.linalg.norm(M.translation - p) > 1e-9 or np.linalg.norm(M.rotation[:, 2] - z) > 1e-9:
+                log.warning("closed-form IK: the product of exponentials disagrees with pinocchio; not used")
+                return None
         log.debug("closed-form IK: shoulder %s, wrist %s, wrist to palm %.4f m", S, W, L)
         return cls(ik_model, palm_frame_id, axes, origins, S, W, z0, L, np.asarray(lower, np.float64),
                    np.asarray(upper, np.float64), config)
 
     def solve(self, target_positions: np.ndarray, target_outs: np.ndarray,
-              q_seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              q_seeds: np.ndarray, compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Solutions near the seeds: q3 held at the seed's value when that reaches the target (the nearest of
         the 8 branches), else the nearest solution over the q3 grid; q7 is the seed's (clipped).
 
         Args:
             target_positions: (B, 3) palm points [m], world. target_outs: (B, 3) unit out directions.
             q_seeds: (B, 7) [rad].
+            compiled: the numba form (``srs_kernel``, default) or the numpy form (``_solve``; the reference,
+                the same solutions to rounding).
 
         Returns:
             q (B, 7) [rad] and ok (B,) bool (False: no solution inside the limits; that row holds the seed).
@@ -196,13 +216,19 @@ class SphericalWristIK:
         O = np.asarray(target_outs, dtype=np.float64).reshape(-1, 3)
         O = O / np.linalg.norm(O, axis=1, keepdims=True)
         seeds = np.clip(np.asarray(q_seeds, dtype=np.float64).reshape(-1, 7), self.lower, self.upper)
-        q, ok, reachable = self._solve(P, O, seeds, seeds[:, 2:3])
-        retry = np.flatnonzero(~ok & reachable)  # the wrist centre is in reach: try other q3 values
-        if retry.size:
-            grid = np.linspace(self.lower[2], self.upper[2], self.config.q3_samples)
-            q[retry], ok[retry], _ = self._solve(P[retry], O[retry], seeds[retry],
-                                                 np.broadcast_to(grid, (retry.size, grid.size)))
-        ok &= self._fk_agrees(q, P, O, ok)
+        grid = np.linspace(self.lower[2], self.upper[2], self.config.q3_samples)
+        if compiled:
+            q, ok = solve_rows(np.ascontiguousarray(P), np.ascontiguousarray(O), np.ascontiguousarray(seeds), grid,
+                               np.ascontiguousarray(self.axes, dtype=np.float64), self.origins[3], self.shoulder,
+                               self.wrist, self.z0, float(self.wrist_to_palm), self.lower, self.upper,
+                               self._wrap_table, self._n_wraps, self._weights)
+        else:
+            q, ok, reachable = self._solve(P, O, seeds, seeds[:, 2:3])
+            retry = np.flatnonzero(~ok & reachable)  # the wrist centre is in reach: try other q3 values
+            if retry.size:
+                q[retry], ok[retry], _ = self._solve(P[retry], O[retry], seeds[retry],
+                                                     np.broadcast_to(grid, (retry.size, grid.size)))
+        ok &= self._fk_agrees(q, P, O, ok, compiled)
         q[~ok] = seeds[~ok]
         return q, ok
 
@@ -270,15 +296,20 @@ class SphericalWristIK:
         q[ok, :6] = np.clip(Q.reshape(B, -1, 6)[np.flatnonzero(ok), best[ok]], self.lower[:6], self.upper[:6])
         return q, ok, ok4
 
-    def _fk_agrees(self, q: np.ndarray, P: np.ndarray, O: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """(B,) True where pinocchio's FK puts the palm at the target to 1e-6 m and 1e-6 rad."""
+    def _fk_agrees(self, q: np.ndarray, P: np.ndarray, O: np.ndarray, ok: np.ndarray,
+                   compiled: bool = True) -> np.ndarray:
+        """(B,) True where the forward kinematics put the palm at the target to 1e-6 m and 1e-6 rad: the
+        compiled product of exponentials (checked against pinocchio's in ``from_model``) or pinocchio's."""
         rows = np.flatnonzero(ok)
-        p, z = np.empty((rows.size, 3)), np.empty((rows.size, 3))
-        data = self._model.createData()
-        for n, b in enumerate(rows):
-            pin.framesForwardKinematics(self._model, data, q[b])
-            M = data.oMf[self._palm]
-            p[n], z[n] = M.translation, M.rotation[:, 2]
+        if compiled:
+            p, z = palm_rows(np.ascontiguousarray(q[rows]), self.axes, self.origins, self.p0, self.z0)
+        else:
+            p, z = np.empty((rows.size, 3)), np.empty((rows.size, 3))
+            data = self._model.createData()
+            for n, b in enumerate(rows):
+                pin.framesForwardKinematics(self._model, data, q[b])
+                M = data.oMf[self._palm]
+                p[n], z[n] = M.translation, M.rotation[:, 2]
         err_p = np.linalg.norm(p - P[rows], axis=1)
         err_a = np.arctan2(np.linalg.norm(np.cross(z, O[rows]), axis=1), np.einsum("ni,ni->n", z, O[rows]))
         agree = (err_p <= _FK_TOL) & (err_a <= _FK_TOL)
