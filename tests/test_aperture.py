@@ -207,7 +207,12 @@ def reference_object_profile(points_world: np.ndarray, T_world_palm: np.ndarray,
     if P.shape[0] == 0 or T.shape[0] == 0:
         return out
     t = T[:, :3, 3]
-    x, y, z = (P @ T[:, :3, k].T - np.sum(t * T[:, :3, k], axis=1)[None, :] for k in range(3))
+
+    def along(a: np.ndarray) -> np.ndarray:  # (N, R): the points' coordinate along the axes a (R, 3), in order
+        ta = t[:, 0] * a[:, 0] + t[:, 1] * a[:, 1] + t[:, 2] * a[:, 2]
+        return (P[:, 0:1] * a[:, 0] + P[:, 1:2] * a[:, 1] + P[:, 2:3] * a[:, 2]) - ta
+
+    x, y, z = (along(T[:, :3, k]) for k in range(3))
     step = edges[1] - edges[0]
     with np.errstate(invalid="ignore"):
         b = np.where(z >= 0.0, np.floor(z / step), -1).astype(np.int64)
@@ -227,8 +232,10 @@ def test_the_object_profile_equals_the_per_bin_rule(seed: int) -> None:
     T = _rolled_poses(rng, int(rng.integers(1, 30)), np.deg2rad(np.arange(-165.0, 166.0, 30.0)), centre)
     edges = profile_edges(float(rng.uniform(0.03, 0.2)))
     half_width = float(rng.uniform(0.01, 0.08))
-    np.testing.assert_array_equal(object_profile(points, T, edges, half_width),
-                                  reference_object_profile(points, T, edges, half_width))
+    reference = reference_object_profile(points, T, edges, half_width)
+    np.testing.assert_array_equal(object_profile(points, T, edges, half_width), reference)
+    np.testing.assert_array_equal(object_profile(points, T, edges, half_width, accumulate=True),
+                                  np.maximum.accumulate(reference, axis=1))
     assert np.all(np.isneginf(object_profile(np.zeros((0, 3)), T, edges, half_width)))
 
 

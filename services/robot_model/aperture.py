@@ -204,45 +204,56 @@ def finger_profile(model: RobotModel, spread: str, opening: float, edges: np.nda
 
 
 def object_profile(points_world: np.ndarray, T_world_palm: np.ndarray, edges: np.ndarray,
-                   half_width: float) -> np.ndarray:
+                   half_width: float, accumulate: bool = False) -> np.ndarray:
     """(R, B, 2) [m]: per palm pose (R, 4, 4) and depth bin [edges[b], edges[b + 1]) (uniform bins from 0), the
     largest palm-frame +x and -x of the points (N, 3) [m] in that bin with ``|y| <= half_width``; -inf in bins
-    without points. Points behind the palm (z < 0) or below the last edge are not counted."""
-    P = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    T = np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4)
+    without points. Points behind the palm (z < 0) or below the last edge are not counted. ``accumulate``:
+    each bin takes the largest of its own and every shallower bin's (``np.maximum.accumulate`` along depth)."""
+    P = np.ascontiguousarray(np.asarray(points_world, dtype=np.float64).reshape(-1, 3))
+    T = np.ascontiguousarray(np.asarray(T_world_palm, dtype=np.float64).reshape(-1, 4, 4))
     edges = np.asarray(edges, dtype=np.float64)
     out = np.full((T.shape[0], edges.size - 1, 2), -np.inf)
     if P.shape[0] == 0 or T.shape[0] == 0:
         return out
-    t, ax, ay, az = T[:, :3, 3], T[:, :3, 0], T[:, :3, 1], T[:, :3, 2]
-    z, y, x = P @ az.T, P @ ay.T, P @ ax.T
-    _profile_pass(z, y, x, np.sum(t * az, axis=1), np.sum(t * ay, axis=1), np.sum(t * ax, axis=1),
-                  float(edges[1] - edges[0]), float(half_width), out)
+    _profile_pass(P, T, float(edges[1] - edges[0]), float(half_width), bool(accumulate), out)
     return out
 
 
 @numba.njit(cache=True, nogil=True)
-def _profile_pass(z: np.ndarray, y: np.ndarray, x: np.ndarray, tz: np.ndarray, ty: np.ndarray, tx: np.ndarray,
-                  step: float, half_width: float, out: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``object_profile``'s pass: per point i (N,) and pose r (R,), the point's bin ``floor(z / step)``
-    takes the running maxima of x and -x (``out`` (R, B, 2), -inf on entry)."""
-    n_points, n_rows = z.shape
-    n_bins = out.shape[1]
-    for i in range(n_points):
-        for r in range(n_rows):
-            zz = z[i, r] - tz[r]
+def _profile_pass(P: np.ndarray, T: np.ndarray, step: float, half_width: float, accumulate: bool,
+                  out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``object_profile``'s pass: per pose r (R,) and point i (N,), the point's palm-frame bin
+    ``floor(z / step)`` takes the running maxima of x and -x (``out`` (R, B, 2), -inf on entry), then, if
+    ``accumulate``, the running maxima along depth."""
+    n_points = P.shape[0]
+    n_rows, n_bins = out.shape[0], out.shape[1]
+    for r in range(n_rows):
+        ax0, ax1, ax2 = T[r, 0, 0], T[r, 1, 0], T[r, 2, 0]
+        ay0, ay1, ay2 = T[r, 0, 1], T[r, 1, 1], T[r, 2, 1]
+        az0, az1, az2 = T[r, 0, 2], T[r, 1, 2], T[r, 2, 2]
+        t0, t1, t2 = T[r, 0, 3], T[r, 1, 3], T[r, 2, 3]
+        tz = t0 * az0 + t1 * az1 + t2 * az2
+        ty = t0 * ay0 + t1 * ay1 + t2 * ay2
+        tx = t0 * ax0 + t1 * ax1 + t2 * ax2
+        for i in range(n_points):
+            p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+            zz = (p0 * az0 + p1 * az1 + p2 * az2) - tz
             if zz < 0.0:
                 continue
             b = int(zz / step)
             if b >= n_bins:
                 continue
-            if abs(y[i, r] - ty[r]) > half_width:
+            if abs((p0 * ay0 + p1 * ay1 + p2 * ay2) - ty) > half_width:
                 continue
-            xx = x[i, r] - tx[r]
+            xx = (p0 * ax0 + p1 * ax1 + p2 * ax2) - tx
             if xx > out[r, b, 0]:
                 out[r, b, 0] = xx
             if -xx > out[r, b, 1]:
                 out[r, b, 1] = -xx
+        if accumulate:
+            for b in range(1, n_bins):
+                out[r, b, 0] = max(out[r, b, 0], out[r, b - 1, 0])
+                out[r, b, 1] = max(out[r, b, 1], out[r, b - 1, 1])
 
 
 def first_clearing_profile(profile: np.ndarray, fingers: np.ndarray, bounds: np.ndarray,
@@ -300,7 +311,7 @@ def clearing_starts(points_world: np.ndarray, T_world_palm: np.ndarray, table: o
         # what lies beyond the points along out is unseen (the far side, the part below an object's widest
         # section): take it as at least as wide as the points in front of it
         edges = table.edges  # type: ignore[attr-defined]
-        profile = np.maximum.accumulate(object_profile(points_world, T, edges, half_width), axis=1)
+        profile = object_profile(points_world, T, edges, half_width, accumulate=True)
         for s, spread in enumerate(spreads):
             start[:, s] = first_clearing_profile(profile, table.profiles[spread],  # type: ignore[attr-defined]
                                                  table.bounds[spread], clearance)  # type: ignore[attr-defined]
