@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from stairgrasp import protocol as p
-from stairgrasp.services.robot_model.candidate import Candidate, Funnel
+from stairgrasp.services.robot_model.candidate import Candidate, CandidateBatch, Funnel
 
 if TYPE_CHECKING:
     from stairgrasp.services.robot_model import RobotModel
@@ -88,30 +88,27 @@ def candidates_to_wire(robot: str, model: "RobotModel", candidates: Sequence[Can
     """The wire batch of candidates of ``model`` (its arm then hand joints, its hand's spreads), in order."""
     spreads = list(model.hand.spread_names)
     joint_names = list(model.arm_joints) + list(model.hand.joint_names)
-    n = len(candidates)
-    q = np.array([c.q for c in candidates], dtype=np.float64).reshape(n, len(joint_names))
-    T = np.array([c.T_world_palm for c in candidates], dtype=np.float64).reshape(n, 4, 4)
-    return p.Candidates(robot=robot, joint_names=joint_names, spreads=spreads, q=q, T_world_palm=T,
-                        spread=np.array([spreads.index(c.spread) for c in candidates], np.uint8).reshape(n),
-                        opening=np.array([c.opening for c in candidates], np.float32).reshape(n),
-                        standoff=np.array([c.standoff for c in candidates], np.float32).reshape(n),
-                        source_point=np.array([c.point_index for c in candidates], np.int32).reshape(n),
+    b = CandidateBatch.of(candidates, spreads)
+    if b.spreads != tuple(spreads):  # a batch made with another order of the spread names
+        b = CandidateBatch.of(list(b), spreads)
+    n = len(b)
+    return p.Candidates(robot=robot, joint_names=joint_names, spreads=spreads,
+                        q=b.q().reshape(n, len(joint_names)), T_world_palm=np.array(b.T_world_palm),
+                        spread=b.spread.astype(np.uint8), opening=b.opening.astype(np.float32),
+                        standoff=b.standoff.astype(np.float32), source_point=b.point_index.astype(np.int32),
                         funnel=funnel)
 
 
 def candidates_from_wire(c: p.Candidates, n_arm: int, order: Sequence[int] | np.ndarray | None = None
-                         ) -> list[Candidate]:
-    """The candidates of a wire batch (all, or those at ``order``, in that order); the first ``n_arm`` columns
-    of ``q`` are the arm's. Every value is the wire's (float32 openings widened exactly)."""
-    rows = range(len(c)) if order is None else order
-    out = []
-    for i in rows:
-        q = np.asarray(c.q[i], np.float64)
-        out.append(Candidate(q_arm=q[:n_arm].copy(), q_hand=q[n_arm:].copy(),
-                             T_world_palm=np.array(c.T_world_palm[i], np.float64), spread=c.spreads[int(c.spread[i])],
-                             opening=float(c.opening[i]), point_index=int(c.source_point[i]),
-                             standoff=float(c.standoff[i])))
-    return out
+                         ) -> CandidateBatch:
+    """The candidates of a wire batch (all, or those at ``order``, in that order) as a ``CandidateBatch``; the
+    first ``n_arm`` columns of ``q`` are the arm's. Every value is the wire's (float32 openings and standoffs
+    widened exactly)."""
+    rows = np.arange(len(c)) if order is None else np.asarray(order, dtype=np.int64)
+    q = np.asarray(c.q, np.float64)[rows]
+    return CandidateBatch(q[:, :n_arm], q[:, n_arm:], np.asarray(c.T_world_palm, np.float64)[rows], c.spreads,
+                          np.asarray(c.spread, np.int64)[rows], np.asarray(c.opening, np.float64)[rows],
+                          np.asarray(c.source_point, np.int64)[rows], np.asarray(c.standoff, np.float64)[rows])
 
 
 def candidate_at(c: p.Candidates, i: int, score: float) -> p.Candidate:

@@ -165,7 +165,7 @@ def test_out_of_reach_point_yields_nothing_and_counts_ik_failures(arm7, lone_box
     far = np.array([[1.8, 0.0, TABLE_Z + 0.1]])
     for mode in ("naive", "full"):
         r = expand(far, lone_box, arm7, config=SearchConfig(mode=mode))
-        assert r.candidates == ()
+        assert len(r.candidates) == 0
         n_gaps = len(SearchConfig().standoff_gaps)
         assert r.funnel.ik_failed == r.funnel.standoffs == n_gaps * r.funnel.directions > 0
 
@@ -579,4 +579,4 @@ def test_candidates_wire_round_trip_is_exact(arm7, full_on_lone_box) -> None:
     assert stages["kept"].count_out == r.funnel.kept and stages["targets"].count_in == r.funnel.targets
     empty = candidates_to_wire("toy", arm7, (), p.Funnel())
     assert len(empty) == 0 and empty.q.shape == (0, arm7.n_arm + arm7.n_hand)
-    assert candidates_from_wire(empty, arm7.n_arm) == []
+    assert len(candidates_from_wire(empty, arm7.n_arm)) == 0

@@ -15,11 +15,12 @@ the surface must not count as inside it), and nothing more.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["CONTACT_MARGIN", "STANDOFF_GAPS", "Candidate", "Funnel", "standoff_grid"]
+__all__ = ["CONTACT_MARGIN", "STANDOFF_GAPS", "Candidate", "CandidateBatch", "Funnel", "standoff_grid"]
 
 # the hand's checks at its close pose are made backed off this far along -out: one 1 cm octree cell, so that a
 # hand resting on the cloud's surface is not counted inside the cell that holds the surface point [m]
@@ -69,6 +70,77 @@ class Candidate:
     def q(self) -> np.ndarray:
         """(n_arm + n_hand,) arm then hand joints [rad]: the configuration vector's order."""
         return np.concatenate((self.q_arm, self.q_hand))
+
+
+def _rows(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` as (n, k) float64 (k from its last axis; an empty batch may come as a flat empty array)."""
+    a = np.asarray(a, dtype=np.float64)
+    return a.reshape(n, a.shape[-1] if a.ndim == 2 else (a.size // n if n else 0))
+
+
+class CandidateBatch(Sequence[Candidate]):
+    """Candidates held as one array per field (row i is candidate i): what search makes and the wire carries.
+    A read-only sequence of ``Candidate``; a row becomes a ``Candidate`` only when it is read, so a batch of
+    thousands costs no per-candidate objects on its way to the wire or through a planner that reads its first
+    few.
+
+    Args:
+        q_arm: (N, n_arm) [rad].  q_hand: (N, n_hand).  T_world_palm: (N, 4, 4).
+        spreads: the spread names; ``spread`` (N,) indexes them.
+        opening: (N,).  point_index: (N,).  standoff: (N,) [m], finite and >= 0.
+    """
+
+    __slots__ = ("q_arm", "q_hand", "T_world_palm", "spreads", "spread", "opening", "point_index", "standoff")
+
+    def __init__(self, q_arm: np.ndarray, q_hand: np.ndarray, T_world_palm: np.ndarray, spreads: Sequence[str],
+                 spread: np.ndarray, opening: np.ndarray, point_index: np.ndarray, standoff: np.ndarray) -> None:
+        n = len(opening)
+        self.q_arm, self.q_hand = _rows(q_arm, n), _rows(q_hand, n)
+        self.T_world_palm = np.asarray(T_world_palm, dtype=np.float64).reshape(n, 4, 4)
+        self.spreads = tuple(spreads)
+        self.spread = np.asarray(spread, dtype=np.int64).reshape(n)
+        self.opening = np.asarray(opening, dtype=np.float64).reshape(n)
+        self.point_index = np.asarray(point_index, dtype=np.int64).reshape(n)
+        self.standoff = np.asarray(standoff, dtype=np.float64).reshape(n)
+        if not np.all(np.isfinite(self.standoff) & (self.standoff >= 0.0)):
+            raise ValueError("standoffs must be finite lengths >= 0 m")
+        if n and (self.spread.min() < 0 or self.spread.max() >= len(self.spreads)):
+            raise ValueError(f"spread indices must index the {len(self.spreads)} spreads")
+        for a in (self.q_arm, self.q_hand, self.T_world_palm, self.spread, self.opening, self.point_index,
+                  self.standoff):
+            a.setflags(write=False)
+
+    @classmethod
+    def of(cls, candidates: Sequence[Candidate], spreads: Sequence[str]) -> "CandidateBatch":
+        """The batch of these candidates (a batch is returned as it is)."""
+        if isinstance(candidates, CandidateBatch):
+            return candidates
+        n = len(candidates)
+        spreads = tuple(spreads)
+        return cls(np.array([c.q_arm for c in candidates]), np.array([c.q_hand for c in candidates]),
+                   np.array([c.T_world_palm for c in candidates]).reshape(n, 4, 4), spreads,
+                   np.array([spreads.index(c.spread) for c in candidates], np.int64),
+                   np.array([c.opening for c in candidates], np.float64),
+                   np.array([c.point_index for c in candidates], np.int64),
+                   np.array([c.standoff for c in candidates], np.float64))
+
+    def __len__(self) -> int:
+        return len(self.opening)
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        i = range(len(self))[i]  # negative indices, IndexError
+        return Candidate(q_arm=self.q_arm[i], q_hand=self.q_hand[i], T_world_palm=self.T_world_palm[i],
+                         spread=self.spreads[int(self.spread[i])], opening=float(self.opening[i]),
+                         point_index=int(self.point_index[i]), standoff=float(self.standoff[i]))
+
+    def __iter__(self) -> Iterator[Candidate]:
+        return (self[i] for i in range(len(self)))
+
+    def q(self) -> np.ndarray:
+        """(N, n_arm + n_hand) arm then hand joints."""
+        return np.hstack((self.q_arm, self.q_hand))
 
 
 @dataclass(frozen=True)

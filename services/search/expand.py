@@ -39,7 +39,7 @@ import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
 from stairgrasp.services.robot_model.aperture import clearing_starts
-from stairgrasp.services.robot_model.candidate import Candidate, Funnel
+from stairgrasp.services.robot_model.candidate import CandidateBatch, Funnel
 from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
 from stairgrasp.services.search.directions import approach_direction, azimuth, palm_matches
@@ -149,13 +149,15 @@ def expand(
         directions = []
         if config.mode == "full":
             az = azimuth(p, p_base)
-            seen: list[np.ndarray] = []
+            seen = np.empty((len(config.pitches) * len(config.yaws), 3))
+            n_seen = 0
             for pitch in config.pitches:
                 for yaw in config.yaws:
                     out = approach_direction(float(yaw), float(pitch), az)
-                    if config.distinct_directions and any(float(o @ out) > _SAME_DIRECTION for o in seen):
+                    if config.distinct_directions and n_seen and float(np.max(seen[:n_seen] @ out)) > _SAME_DIRECTION:
                         continue  # straight down every yaw is the same direction: its first yaw stands for all
-                    seen.append(out)
+                    seen[n_seen] = out
+                    n_seen += 1
                     counts["directions"] += 1
                     if constraints.in_cone(out):
                         directions.append((float(yaw), float(pitch), out))
@@ -247,20 +249,22 @@ def expand(
     counts["kept"] += int(kept_rows.size)
     kept_n = free_rows[kept_rows]
     kept_o = found[kept_rows, kept_spreads]
-    # one array per field, each candidate a read-only row of it
-    Q_kept, T_kept = rec.q_arm[kept_n], rec.T_world_palm[kept_n]
-    H_kept = np.array([table.entries[(spreads[s], openings[o])][0] for s, o in zip(kept_spreads.tolist(),
-                                                                               kept_o.tolist())])
-    config_of = rec.config[kept_n].tolist()
-    candidates = [Candidate(q_arm=Q_kept[i], q_hand=H_kept[i], T_world_palm=T_kept[i], spread=spreads[s],
-                            opening=float(openings[o]), point_index=configs[c][0], standoff=float(configs[c][3]))
-                  for i, (s, o, c) in enumerate(zip(kept_spreads.tolist(), kept_o.tolist(), config_of))]
+    # one array per field (``CandidateBatch``): a row becomes a ``Candidate`` only when it is read
+    H_table = np.array([[table.entries[(sp, op)][0] if (sp, op) in table.entries else q_hand_open
+                         for op in openings] for sp in spreads])  # (S, O, n_hand)
+    config_of = rec.config[kept_n]
+    point_of_config = np.array([c[0] for c in configs], dtype=np.int64)
+    standoff_of_config = np.array([c[3] for c in configs], dtype=np.float64)
+    candidates = CandidateBatch(rec.q_arm[kept_n], H_table[kept_spreads, kept_o], rec.T_world_palm[kept_n], spreads,
+                                kept_spreads, np.asarray(openings, np.float64)[kept_o],
+                                point_of_config[config_of] if len(configs) else np.zeros(0, np.int64),
+                                standoff_of_config[config_of] if len(configs) else np.zeros(0))
 
     ms = clock.ms
     funnel = Funnel(**counts, ms_ik=ms["ik"], ms_arm_collision=ms["arm_collision"],
                     ms_hand_collision=ms["hand_collision"], ms_total=(time.perf_counter() - t_start) * 1e3)
     log.debug("search %s: %s", config.mode, funnel)
-    return SearchResult(candidates=tuple(candidates), funnel=funnel, contact_margin=standoff)
+    return SearchResult(candidates=candidates, funnel=funnel, contact_margin=standoff)
 
 
 def _clearing_starts(model: RobotModel, points: np.ndarray, point_of_row: np.ndarray, T_world_palm: np.ndarray,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from stairgrasp.services.robot_model.candidate import Candidate, Funnel
@@ -11,9 +12,9 @@ __all__ = ["SearchResult"]
 
 @dataclass(frozen=True)
 class SearchResult:
-    """Candidates, the funnel, and the back-off along -out [m] the hand checks at the close pose used
-    (``SearchConfig.contact_margin``)."""
+    """Candidates (a ``CandidateBatch`` from ``expand``, a tuple from the other strategies), the funnel, and the
+    back-off along -out [m] the hand checks at the close pose used (``SearchConfig.contact_margin``)."""
 
-    candidates: tuple[Candidate, ...]
+    candidates: Sequence[Candidate]
     funnel: Funnel
     contact_margin: float
