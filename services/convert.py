@@ -76,7 +76,8 @@ def funnel_to_wire(f: Funnel, n_spreads: int, ms_occupancy: float = 0.0) -> p.Fu
                       reasons={"out_of_limits": f.out_of_limits, "arm_in_collision": f.arm_in_collision},
                       ms=f.ms_arm_collision),
         p.FunnelStage(name="hand", count_in=max(0, arm_ok) * n_spreads, count_out=f.kept,
-                      reasons={"too_wide": f.too_wide, "no_free_opening": f.no_free_opening},
+                      reasons={"palm_side_collision": f.palm_side_collision, "too_wide": f.too_wide,
+                               "no_free_opening": f.no_free_opening},
                       ms=f.ms_hand_collision),
         p.FunnelStage(name="kept", count_in=f.kept, count_out=f.kept, ms=f.ms_total + ms_occupancy),
     ]

@@ -146,7 +146,8 @@ def test_funnel_accounts_for_every_combination(full_on_lone_box) -> None:
     n_gaps = len(SearchConfig().standoff_gaps)
     assert f.standoffs == n_gaps * (f.directions - f.outside_approach_cone)  # the standoff grid is searched
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
-    assert f.kept + f.no_free_opening + f.too_wide == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
+    assert f.kept + f.no_free_opening + f.too_wide + f.palm_side_collision == 2 * (f.arm_configs - f.out_of_limits
+                                                                                     - f.arm_in_collision)
     assert f.kept == len(full_on_lone_box.candidates)
     assert f.no_free_opening > 0  # the box does block openings
     assert f.ms_total >= f.ms_ik + f.ms_hand_collision
@@ -265,7 +266,8 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
         assert wam.within_limits(q) and not wam.in_collision(q, obstacle, standoff=r.contact_margin)
     f = r.funnel
     assert f.arm_configs == 12 * (f.standoffs - f.ik_failed)
-    assert f.kept + f.no_free_opening == 2 * (f.arm_configs - f.out_of_limits - f.arm_in_collision)
+    assert f.kept + f.no_free_opening + f.palm_side_collision == 2 * (f.arm_configs - f.out_of_limits
+                                                                    - f.arm_in_collision)
 
 
 @pytest.mark.parametrize("closed_form", [True, False])
@@ -322,8 +324,29 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: 
     standoff = 0.04  # palms on the surface backed off 4 cm: a mix of free and blocked openings
     grid = VoxelGrid.from_obstacle(obstacle)
     grid = grid.with_distance() if field else grid
-    found = free_openings(wam, obstacle, grid, ShapeTable(wam.hand_geometries(), 0.01),
-                           q_arms, T, hand.spread_names, hand.opening_steps, table, standoff)
+    shapes = ShapeTable(wam.hand_geometries(), 0.01)
+    found, _ = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps, table,
+                             standoff)
+    # starts asked for lazily (the aperture rule, only where the palm side is free) give the same openings as
+    # the same starts given up front
+    S0 = rng.integers(-1, 6, found.shape)
+    asked = []
+
+    def starts_of(rows: np.ndarray) -> np.ndarray:
+        asked.append(rows)
+        return S0[rows]
+
+    up_front, s_up = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
+                                   table, standoff, S0, 2)
+    lazy, s_lazy = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
+                                 table, standoff, starts_of, 2)
+    np.testing.assert_array_equal(lazy, up_front)
+    np.testing.assert_array_equal(s_up, S0)
+    palm_hit = s_lazy == -2
+    assert palm_hit.any() and len(asked) == 1 and len(asked[0]) < len(q_arms)
+    np.testing.assert_array_equal(s_lazy[~palm_hit], S0[~palm_hit])
+    assert np.all(lazy[palm_hit] == -1) and np.all((lazy >= S0) | (lazy == -1))
+    assert np.all(lazy[lazy >= 0] <= S0[lazy >= 0] + 2)
     for n, (x, T_palm) in enumerate(zip(q_arms, T)):
         for s, spread in enumerate(hand.spread_names):
             one = smallest_opening(wam, obstacle, x, T_palm, spread, hand.opening_steps, table, {}, standoff)

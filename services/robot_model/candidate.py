@@ -152,7 +152,8 @@ class Funnel:
     (palm poses: in-cone directions x the standoff grid) and ``ik_failed`` per (point, direction, standoff);
     ``arm_configs``, ``out_of_limits``, ``arm_in_collision`` per (point, direction, standoff, roll)
     (``ik_failed`` also counts a roll whose locked-roll re-solve failed, on arms where the roll moves the
-    palm); ``too_wide`` (no opening's fingertips clear the object across the closing direction),
+    palm); ``palm_side_collision`` (the palm or a knuckle hits the scene at the close pose: judged first),
+    ``too_wide`` (no opening's fingertips clear the object across the closing direction),
     ``no_free_opening`` and ``kept`` per (point, direction, standoff, roll, spread). ``ms_*``: wall time per
     stage.
     """
@@ -167,6 +168,7 @@ class Funnel:
     arm_configs: int = 0
     out_of_limits: int = 0
     arm_in_collision: int = 0
+    palm_side_collision: int = 0
     too_wide: int = 0
     no_free_opening: int = 0
     kept: int = 0

@@ -233,17 +233,21 @@ def expand(
     free_rows = np.flatnonzero(arm_free)
     q_arm_all, T_all = rec.q_arm[free_rows], rec.T_world_palm[free_rows]
 
-    # 3. the hand: per (arm configuration, spread) the most closed opening whose fingertips clear the target,
-    # then towards open the first free one
+    # 3. the hand: per (arm configuration, spread) the palm side (palm, knuckles) against the scene, then the
+    # most closed opening whose fingertips clear the target, then towards open the first free one
     shapes = model.hand_shapes()
     point_of_config = np.array([c[0] for c in configs], dtype=np.int64)
     point_of_row = point_of_config[rec.config[free_rows]] if len(free_rows) else np.zeros(0, np.int64)
-    start = clock.run("hand_collision", _clearing_starts, model, points, point_of_row, T_all, segment_ids, cloud,
-                      labels, spreads, table, config)
-    found = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
-                      spreads, openings, table, standoff, start, start + config.opening_relax)
+    # the palm side first (most rows end there), then the aperture rule only for the rows it leaves
+    def starts_of(rows: np.ndarray) -> np.ndarray:
+        return _clearing_starts(model, points, point_of_row[rows], T_all[rows], segment_ids, cloud, labels, spreads,
+                                table, config)
 
-    counts["too_wide"] += int(np.count_nonzero(start < 0))
+    found, start = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
+                             spreads, openings, table, standoff, starts_of, config.opening_relax)
+
+    counts["palm_side_collision"] += int(np.count_nonzero(start == -2))  # before the aperture rule
+    counts["too_wide"] += int(np.count_nonzero(start == -1))
     counts["no_free_opening"] += int(np.count_nonzero((start >= 0) & (found < 0)))
     kept_rows, kept_spreads = np.nonzero((start >= 0) & (found >= 0))  # row-major: point, direction, ..., spread
     counts["kept"] += int(kept_rows.size)

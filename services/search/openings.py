@@ -13,6 +13,7 @@ field, then cube by cube, compiled), exact where they answer; coal decides the r
 from __future__ import annotations
 
 import weakref
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,25 +27,32 @@ __all__ = ["HandTable", "free_openings", "smallest_opening"]
 def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | None, shapes: ShapeTable,
                    q_arm: np.ndarray, T_world_palm: np.ndarray, spreads: tuple[str, ...],
                    openings: tuple[float, ...], table: "HandTable", standoff: float,
-                   start: np.ndarray | None = None, stop: np.ndarray | None = None) -> np.ndarray:
-    """Index into ``openings`` (R, S) of the first opening (closed towards open, from ``start`` (R, S), an index
-    into ``openings``, -1 = none; default 0, up to ``stop`` (R, S) inclusive; default the last) at which the
-    hand of each arm configuration (R, n_arm) with palm pose (R, 4, 4) and each spread is free of the scene
-    (backed off by ``standoff``) and of the arm; -1 where none is. The same answers as ``smallest_opening``
-    per row.
+                   start: "np.ndarray | Callable[[np.ndarray], np.ndarray] | None" = None,
+                   relax: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Index into ``openings`` (R, S) of the first opening (closed towards open, from the start opening up to
+    ``relax`` openings past it inclusive; default: up to the last) at which the hand of each arm configuration
+    (R, n_arm) with palm pose (R, 4, 4) and each spread is free of the scene (backed off by ``standoff``) and of
+    the arm; -1 where none is. The same answers as ``smallest_opening`` per row. Also returns the starts.
+
+    ``start``: (R, S) index into ``openings`` (-1 = none; default 0), or a function giving the (n, S) starts
+    of rows (n,) (the aperture rule), asked only for the rows whose palm side is free for some spread; the
+    returned starts (R, S) are then -2 where the palm side of the spread hits (the start is not judged).
 
     First, per spread, the geoms whose placement is the same at every opening (the palm side: palm, knuckles)
     are decided for every row, coal included; a row they block has no free opening for that spread, and most
     rows end there. Then opening by opening, the fingers of the rows still searching."""
     n_rows = q_arm.shape[0]
     found = np.full((n_rows, len(spreads)), -1, dtype=np.int64)
+    lazy = callable(start)
     if n_rows == 0:
-        return found
-    start = np.zeros((n_rows, len(spreads)), dtype=np.int64) if start is None else np.asarray(start)
-    stop = np.full((n_rows, len(spreads)), len(openings) - 1, dtype=np.int64) if stop is None else np.asarray(stop)
+        return found, np.full((0, len(spreads)), -1, dtype=np.int64)
+    if start is None:
+        start = np.zeros((n_rows, len(spreads)), dtype=np.int64)
+    elif not lazy:
+        start = np.asarray(start)
     R_palm = np.ascontiguousarray(T_world_palm[:, :3, :3])
     t_palm = T_world_palm[:, :3, 3] - standoff * T_world_palm[:, :3, 2]  # backed off along -out
-    searching = start >= 0
+    searching = np.ones((n_rows, len(spreads)), dtype=bool) if lazy else start >= 0
     verdicts: dict[tuple, np.ndarray] = {}  # geom key -> (R,) FREE / HIT / UNKNOWN, -1 = not yet classified
 
     def classify(j: int, key: tuple, T_palm_geom: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -110,6 +118,15 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
         _, T_palm_geoms, keys = entries[0]
         blocked = decide(rows, [(j, keys[j], T_palm_geoms[j]) for j in constant[spread]])
         searching[rows[blocked], s] = False
+    if lazy:  # the aperture rule for the rows the palm side leaves
+        asked = np.flatnonzero(searching.any(axis=1))
+        starts = np.full((n_rows, len(spreads)), -2, dtype=np.int64)
+        if asked.size:
+            starts[asked] = start(asked)
+        start = starts
+        start[~searching] = -2
+        searching &= start >= 0
+    stop = np.full((n_rows, len(spreads)), len(openings) - 1, dtype=np.int64) if relax is None else start + relax
     for o, opening in enumerate(openings):
         for s, spread in enumerate(spreads):
             entry = table.entries.get((spread, opening))
@@ -126,7 +143,7 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
                                                         T_world_palm[free])]
                 found[free, s] = o
                 searching[free, s] = False
-    return found
+    return found, start
 
 
 def smallest_opening(model: RobotModel, obstacle: Obstacle, q_arm: np.ndarray, T_world_palm: np.ndarray,
