@@ -231,3 +231,40 @@ def test_compiled_verdicts_are_the_numpy_tests_and_never_contradict_coal(scene) 
         assert np.count_nonzero(got == FREE) > 100 and np.count_nonzero(got == HIT) > 300, name
     coarse = VoxelGrid.from_obstacle(obstacle, coarsen=4)
     np.testing.assert_array_equal(table.verdicts(coarse, ids, R, t), table.classify(coarse, ids, R, t))
+
+
+def _tree_cells(octree: coal.OcTree) -> set[tuple[int, int, int]]:
+    """Every occupied leaf cell of the tree (pruned nodes split), read with ``toBoxes``."""
+    from stairgrasp.services.robot_model.voxels import octree_cells
+
+    cells = octree_cells(octree)  # a bare tree: always walked
+    out = set()
+    for lo, n in zip(cells.lo.tolist(), cells.n_side.tolist()):
+        out.update((lo[0] + i, lo[1] + j, lo[2] + k) for i in range(n) for j in range(n) for k in range(n))
+    return out
+
+
+def test_cells_from_the_points_are_the_trees_cells() -> None:
+    """``cells_from_points`` (what ``octree_cells`` reads for an obstacle ``obstacle_from_points`` built) gives
+    the tree's own leaf cells: a scene cloud, points on cell faces (multiples of the resolution, float32
+    rounding), a filled block (pruned nodes), points beyond octomap's 16-bit key range (dropped)."""
+    from stairgrasp.services.robot_model.voxels import cells_from_points, octree_cells
+
+    rng = np.random.default_rng(41)
+    block = np.stack(np.meshgrid(*[np.arange(8) * 0.01 + 0.005] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    clouds = [_cloud(rng), np.round(rng.uniform(-1, 1, (5000, 3)), 2),
+              rng.uniform(-1, 1, (5000, 3)).astype(np.float32).astype(np.float64), block + 0.32,
+              np.vstack((rng.uniform(-1, 1, (300, 3)), [[400.0, 0.0, 0.0], [-327.69, 0.0, 0.0]]))]
+    for res in (0.01, 0.02):
+        for points in clouds:
+            obstacle = obstacle_from_points(points, res)
+            mine = cells_from_points(points, res)
+            assert np.all(mine.n_side == 1) and np.array_equal(mine.hi, mine.lo + 1)
+            truth = _tree_cells(obstacle.collisionGeometry())
+            assert set(map(tuple, mine.lo.tolist())) == truth and len(mine.lo) == len(truth)
+            read = octree_cells(obstacle)  # the registered points, not the tree
+            np.testing.assert_array_equal(read.lo, mine.lo)
+    assert len(_tree_cells(obstacle_from_points(block + 0.32, 0.01).collisionGeometry())) == 512
+    moved = obstacle_from_points(clouds[0], 0.01)
+    moved.setTransform(coal.Transform3s(np.eye(3), np.array([0.1, 0.0, 0.0])))
+    assert octree_cells(moved) is None  # a moved obstacle is not read from its points

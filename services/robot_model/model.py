@@ -42,7 +42,7 @@ from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
 from stairgrasp.services.robot_model.distance_field import SphereTable
 from stairgrasp.services.robot_model.self_pairs import pairs_meet
-from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid
+from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid, register_source
 
 __all__ = ["CollisionReport", "Obstacle", "RobotModel", "obstacle_from_points"]
 
@@ -71,8 +71,11 @@ def obstacle_from_points(points_world: np.ndarray, resolution: float = 0.01) -> 
         raise RobotModelError("points must be finite")
     if not resolution > 0:
         raise RobotModelError(f"octree resolution must be > 0 m, got {resolution}")
-    octree = coal.makeOctree(np.ascontiguousarray(p), float(resolution))
-    return coal.CollisionObject(octree, coal.Transform3s())
+    p = np.ascontiguousarray(p)
+    octree = coal.makeOctree(p, float(resolution))
+    obstacle = coal.CollisionObject(octree, coal.Transform3s())
+    register_source(obstacle, p.copy(), float(resolution))  # its cells without walking the tree (octree_cells)
+    return obstacle
 
 
 def _obstacle_parts(obstacle: Obstacle) -> tuple[coal.CollisionGeometry, coal.Transform3s] | None:

@@ -23,6 +23,7 @@ them is) tells FREE shapes only.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -34,7 +35,8 @@ from stairgrasp.services.robot_model.distance_field import _FREE_MARGIN, _HIT_DE
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.grid_verdicts import shape_verdicts
 
-__all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells"]
+__all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells", "cells_from_points",
+           "register_source"]
 
 FREE, HIT, UNKNOWN = 0, 1, 2
 _AABB_GROWTH = 1e-5  # [m] cells this close to a shape's AABB count as touching it
@@ -350,9 +352,39 @@ class OctreeCells:
     n_side: np.ndarray
 
 
+_SOURCES: "weakref.WeakKeyDictionary[object, tuple[np.ndarray, float]]" = weakref.WeakKeyDictionary()
+_KEY_RANGE = 32768  # octomap's keys are 16 bits: a point whose cell index is outside [-32768, 32768) is dropped
+
+
+def register_source(obstacle: object, points_world: np.ndarray, resolution: float) -> None:
+    """Remember that this octree obstacle was built from these points (N, 3) at this resolution
+    (``obstacle_from_points``), so ``octree_cells`` can read its cells from the points instead of the tree."""
+    _SOURCES[obstacle] = (np.asarray(points_world, dtype=np.float64), float(resolution))
+
+
+def cells_from_points(points_world: np.ndarray, resolution: float) -> OctreeCells:
+    """The leaf cells an octree built from these points (N, 3) [m] at ``resolution`` [m] occupies
+    (``coal.makeOctree``: per point the cell octomap's ``coordToKey`` gives, ``floor(x * (1 / resolution))`` in
+    double precision on each axis), one cell a node, sorted. The same cells as the tree's own (``toBoxes``,
+    pruned nodes split; ``tests/test_distance_field.py`` compares them, points on cell faces included), without
+    walking the tree."""
+    res = float(resolution)
+    keys = np.floor(np.asarray(points_world, dtype=np.float64).reshape(-1, 3) * (1.0 / res))
+    keys = keys[np.all((keys >= -_KEY_RANGE) & (keys < _KEY_RANGE), axis=1)].astype(np.int64)
+    if keys.shape[0] == 0:
+        empty = np.zeros((0, 3), np.int64)
+        return OctreeCells(res, empty, empty.copy(), np.zeros(0, np.int64))
+    k_min = keys.min(axis=0)
+    span = keys.max(axis=0) - k_min + 1
+    flat = np.unique(((keys[:, 0] - k_min[0]) * span[1] + (keys[:, 1] - k_min[1])) * span[2] + (keys[:, 2] - k_min[2]))
+    lo = np.stack(np.unravel_index(flat, tuple(span)), axis=1).astype(np.int64) + k_min
+    return OctreeCells(res, lo, lo + 1, np.ones(lo.shape[0], np.int64))
+
+
 def octree_cells(obstacle: object) -> OctreeCells | None:
     """The occupied nodes of an octree obstacle (a ``coal.CollisionObject`` at the world origin or a bare
-    ``coal.OcTree``); None for any other obstacle."""
+    ``coal.OcTree``); None for any other obstacle. For an obstacle ``obstacle_from_points`` built (and so
+    ``register_source`` knows), its cells come from the points (``cells_from_points``: one a node)."""
     if isinstance(obstacle, coal.CollisionObject):
         tf = obstacle.getTransform()
         if not (np.array_equal(tf.getRotation(), np.eye(3)) and not np.any(tf.getTranslation())):
@@ -362,6 +394,9 @@ def octree_cells(obstacle: object) -> OctreeCells | None:
         geometry = obstacle
     if not isinstance(geometry, coal.OcTree):
         return None
+    source = _SOURCES.get(obstacle)
+    if source is not None and source[1] == float(geometry.getResolution()):
+        return cells_from_points(*source)
     res = float(geometry.getResolution())
     boxes = np.asarray(geometry.toBoxes(), dtype=np.float64).reshape(-1, 6)  # x, y, z, size, occupancy, threshold
     boxes = boxes[boxes[:, 4] >= boxes[:, 5]]
