@@ -176,6 +176,35 @@ def test_search_with_the_field_keeps_exactly_the_coal_candidates(stair2: RobotMo
     assert counts[0] == counts[1] and counts[0]["no_free_opening"] > counts[0]["kept"]
 
 
+def test_kernels_split_over_threads_give_the_one_thread_answers(stair2: RobotModel, monkeypatch) -> None:
+    """``robot_model.threads``: a search whose batched kernels run in parts on two and three threads keeps the
+    one-thread search's candidates bit for bit; the parts come back in order."""
+    from stairgrasp.clients.bench.search import box_scene
+    from stairgrasp.services.robot_model import threads
+    from stairgrasp.services.search import SearchConfig, expand
+
+    scene = box_scene(np.random.default_rng(1), 0.75, (0.55, 0.0), (0.06, 0.08, 0.12))
+    obstacle = obstacle_from_points(scene.cloud, 0.01)
+    points = scene.grasp_points[:8]
+    runs = []
+    for n in ("1", "2", "3"):
+        monkeypatch.setenv("STAIRGRASP_KERNEL_THREADS", n)
+        assert threads.kernel_threads() == int(n)
+        runs.append(expand(points, obstacle, stair2, config=SearchConfig(mode="full", grid_min_configs=0)))
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r.candidates.q_arm, runs[0].candidates.q_arm)
+        np.testing.assert_array_equal(r.candidates.T_world_palm, runs[0].candidates.T_world_palm)
+        np.testing.assert_array_equal(r.candidates.opening, runs[0].candidates.opening)
+    assert len(runs[0].candidates) > 100
+    parts = []
+    out = threads.split_rows(10 * threads.MIN_ROWS, lambda lo, hi: parts.append((lo, hi)) or np.arange(lo, hi))
+    np.testing.assert_array_equal(out, np.arange(10 * threads.MIN_ROWS))
+    assert len(parts) == 3 and sorted(parts)[0][0] == 0
+    monkeypatch.setenv("STAIRGRASP_KERNEL_THREADS", "0")
+    with pytest.raises(ValueError, match="STAIRGRASP_KERNEL_THREADS"):
+        threads.kernel_threads()
+
+
 def _near_contact_cases(scene, seed: int):
     """4000 random shape poses, half moved to touch the scene's boxes, with coal's verdicts, a shape table, the
     whole grid with its field and a region grid: the cases the exact pre-checks are judged on."""

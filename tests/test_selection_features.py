@@ -354,7 +354,7 @@ def test_bad_inputs_are_rejected_with_reasons() -> None:
     with pytest.raises(SelectionError, match="group_cell"):
         FeatureConfig(group_cell=-1.0)
     with pytest.raises(SelectionError, match="workers"):
-        FeatureConfig(workers=0)
+        FeatureConfig(workers=-1)
 
 
 def test_cloud_index_handles_far_queries_and_huge_clouds() -> None:

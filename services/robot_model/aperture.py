@@ -32,6 +32,7 @@ import numba
 import numpy as np
 
 from stairgrasp.services.robot_model.model import RobotModel
+from stairgrasp.services.robot_model.threads import split_rows
 
 __all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "first_clearing",
            "first_clearing_profile", "object_extent", "object_profile", "profile_edges"]
@@ -215,7 +216,13 @@ def object_profile(points_world: np.ndarray, T_world_palm: np.ndarray, edges: np
     out = np.full((T.shape[0], edges.size - 1, 2), -np.inf)
     if P.shape[0] == 0 or T.shape[0] == 0:
         return out
-    _profile_pass(P, T, float(edges[1] - edges[0]), float(half_width), bool(accumulate), out)
+    step = float(edges[1] - edges[0])
+
+    def run(lo: int, hi: int) -> np.ndarray:
+        _profile_pass(P, T[lo:hi], step, float(half_width), bool(accumulate), out[lo:hi])
+        return out[lo:hi]
+
+    split_rows(T.shape[0], run)
     return out
 
 

@@ -42,6 +42,7 @@ from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
 from stairgrasp.services.robot_model.distance_field import SphereTable
 from stairgrasp.services.robot_model.self_pairs import pairs_meet
+from stairgrasp.services.robot_model.threads import split_rows
 from stairgrasp.services.robot_model.voxels import HIT, UNKNOWN, ShapeTable, VoxelGrid, register_source
 
 __all__ = ["CollisionReport", "Obstacle", "RobotModel", "obstacle_from_points"]
@@ -660,9 +661,9 @@ class RobotModel:
             self._cover_flat = (np.ascontiguousarray(np.vstack([c for c, _ in covers]), dtype=np.float64),
                                 np.ascontiguousarray(np.concatenate([r for _, r in covers]), dtype=np.float64),
                                 np.cumsum([0] + [len(c) for c, _ in covers]).astype(np.int64))
-        return pairs_meet(np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
-                          a, b, np.asarray(pairs[0], np.int64), np.asarray(pairs[1], np.int64), centre, radius,
-                          *self._cover_flat)
+        R, t = np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64)
+        rest = (a, b, np.asarray(pairs[0], np.int64), np.asarray(pairs[1], np.int64), centre, radius, *self._cover_flat)
+        return split_rows(R.shape[0], lambda lo, hi: pairs_meet(R[lo:hi], t[lo:hi], *rest))
 
     def _covers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per geom: outer spheres (centres (S, 3) in the geom frame, radii (S,) [m]) whose union contains it."""

@@ -34,6 +34,7 @@ from stairgrasp.services.robot_model.cube_tests import BOX, CAPSULE, OTHER, cube
 from stairgrasp.services.robot_model.distance_field import _FREE_MARGIN, _HIT_DEPTH, DistanceField, SphereTable
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.grid_verdicts import shape_verdicts
+from stairgrasp.services.robot_model.threads import split_rows
 
 __all__ = ["FREE", "HIT", "UNKNOWN", "OctreeCells", "ShapeTable", "VoxelGrid", "octree_cells", "cells_from_points",
            "register_source"]
@@ -291,16 +292,18 @@ class ShapeTable:
             samples_at = np.cumsum([0] + [len(S) for S in self.samples]).astype(np.int64)
             self._packed = (*pack(self.spheres.outer), *pack(self.spheres.inner),
                             np.ascontiguousarray(np.vstack([S.reshape(-1, 3) for S in self.samples])), samples_at)
-        return shape_verdicts(shape_ids, rows, np.ascontiguousarray(R_base, dtype=np.float64),
-                              np.ascontiguousarray(t_base, dtype=np.float64),
-                              np.ascontiguousarray(R_local, dtype=np.float64),
-                              np.ascontiguousarray(t_local, dtype=np.float64), self.centre, self.core, self.round,
-                              *self._packed, grid.occupied, grid.prefix, np.asarray(grid.index_min, np.int64),
-                              float(grid.resolution), grid.unknown_faces(), bool(grid.complete),
-                              field.centre, field.nearest, np.asarray(field.index_min, np.int64),
-                              np.asarray(field.occ_lo, np.float64), np.asarray(field.occ_hi, np.float64),
-                              np.asarray(field.cut_lo, np.float64), np.asarray(field.cut_hi, np.float64),
-                              bool(field.complete), _FREE_MARGIN, _HIT_DEPTH)
+        R_base = np.ascontiguousarray(R_base, dtype=np.float64)
+        t_base = np.ascontiguousarray(t_base, dtype=np.float64)
+        R_local = np.ascontiguousarray(R_local, dtype=np.float64)
+        t_local = np.ascontiguousarray(t_local, dtype=np.float64)
+        rest = (self.centre, self.core, self.round, *self._packed, grid.occupied, grid.prefix,
+                np.asarray(grid.index_min, np.int64), float(grid.resolution), grid.unknown_faces(), bool(grid.complete),
+                field.centre, field.nearest, np.asarray(field.index_min, np.int64),
+                np.asarray(field.occ_lo, np.float64), np.asarray(field.occ_hi, np.float64),
+                np.asarray(field.cut_lo, np.float64), np.asarray(field.cut_hi, np.float64),
+                bool(field.complete), _FREE_MARGIN, _HIT_DEPTH)
+        return split_rows(shape_ids.size, lambda lo, hi: shape_verdicts(shape_ids[lo:hi], rows[lo:hi], R_base, t_base,
+                                                                        R_local, t_local, *rest))
 
     def cubes(self, grid: VoxelGrid, shape_ids: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """FREE / HIT / UNKNOWN (M,) int8 for shapes (M,) at world placements R (M, 3, 3), t (M, 3), decided cube
@@ -309,11 +312,13 @@ class ShapeTable:
         shape_ids = np.asarray(shape_ids, dtype=np.int64)
         if not grid.exact or shape_ids.size == 0:
             return np.full(shape_ids.shape[0], UNKNOWN, dtype=np.int8)
-        return cube_verdicts(self.kind[shape_ids], np.ascontiguousarray(self.core[shape_ids]),
-                             np.ascontiguousarray(self.round[shape_ids]),
-                             np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
-                             grid.occupied, np.asarray(grid.index_min, dtype=np.int64), float(grid.resolution),
-                             grid.unknown_faces(), _FREE_MARGIN, _HIT_DEPTH)
+        kind, core, rounding = self.kind[shape_ids], np.ascontiguousarray(self.core[shape_ids]), \
+            np.ascontiguousarray(self.round[shape_ids])
+        R, t = np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64)
+        rest = (grid.occupied, np.asarray(grid.index_min, dtype=np.int64), float(grid.resolution), grid.unknown_faces(),
+                _FREE_MARGIN, _HIT_DEPTH)
+        return split_rows(shape_ids.size, lambda lo, hi: cube_verdicts(kind[lo:hi], core[lo:hi], rounding[lo:hi],
+                                                                       R[lo:hi], t[lo:hi], *rest))
 
     def classify_all(self, grids: Sequence[VoxelGrid], shape_ids: np.ndarray, R: np.ndarray,
                      t: np.ndarray) -> np.ndarray:

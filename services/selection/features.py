@@ -70,6 +70,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from stairgrasp.services.robot_model.hand_geometry import HandGeometry
+from stairgrasp.services.robot_model.threads import split_rows
 
 from .errors import SelectionError
 from .object_features import OBJECT_FEATURE_NAMES, object_features
@@ -127,7 +128,9 @@ class FeatureConfig:
         group_cell: candidates whose region centres share a grid cell of this size [m] evaluate their tests about
             one origin (the cell's mean region centre); it fixes how a point on a boundary rounds (module
             docstring), as the earlier grouped implementation did, and is kept at its value for that reason.
-        workers: threads over the candidates (the compiled pass releases the GIL); 1 on a busy or 2-core machine.
+        workers: threads over the candidates (the compiled pass releases the GIL); 0 (default): the kernel
+            threads (``robot_model.threads``: the cores, ``STAIRGRASP_KERNEL_THREADS``), each part at least
+            ``threads.MIN_ROWS`` candidates.
             Results do not depend on it.
     """
 
@@ -138,15 +141,15 @@ class FeatureConfig:
     degenerate_tol: float = 1e-9
     rotation_tol: float = 1e-6
     group_cell: float = 0.08
-    workers: int = 1
+    workers: int = 0
 
     def __post_init__(self) -> None:
         if self.contact_points < 3:
             raise SelectionError(f"contact_points must be >= 3 to fit a plane, got {self.contact_points}")
         if not (self.degenerate_tol >= 0.0 and self.rotation_tol > 0.0):
             raise SelectionError("degenerate_tol must be >= 0 and rotation_tol > 0")
-        if self.workers < 1:
-            raise SelectionError(f"workers must be >= 1, got {self.workers}")
+        if self.workers < 0:
+            raise SelectionError(f"workers must be >= 0 (0: the kernel threads), got {self.workers}")
         if not (np.isfinite(self.aperture_open) and self.aperture_open > 0.0):
             raise SelectionError(f"aperture_open must be a positive length in m, got {self.aperture_open}")
         if not (np.isfinite(self.group_cell) and self.group_cell > 0.0):
@@ -448,15 +451,19 @@ def _local_features(index: CloudIndex, cand: _Candidates, origins: np.ndarray, h
             np.asarray(dims, np.int64), float(reach + _MARGIN), float(hand_geom.hand_half_height),
             bool(hand_geom.grasp_inside_region), int(config.contact_points), float(config.degenerate_tol))
 
-    def run(lo: int, hi: int) -> None:
+    def run(lo: int, hi: int) -> np.ndarray:
         _local_pass(*args, centres[lo:hi], origins[lo:hi], W[lo:hi], R[lo:hi], out[lo:hi])
+        return out[lo:hi, :0]
 
+    if config.workers == 0:  # the rows are disjoint; the pass releases the GIL
+        split_rows(m, run)
+        return
     workers = min(config.workers, m)
     if workers == 1:
         run(0, m)
         return
     bounds = np.linspace(0, m, workers + 1).astype(int)
-    with ThreadPoolExecutor(workers) as pool:  # the rows are disjoint; the pass releases the GIL
+    with ThreadPoolExecutor(workers) as pool:
         list(pool.map(run, bounds[:-1], bounds[1:]))
 
 
