@@ -455,6 +455,20 @@ def test_batched_edge_checks_agree_with_per_state_coal_in_a_captured_scene(model
     assert 0 < got.sum() < len(got)
 
 
+def test_the_octree_is_built_only_when_coal_is_asked(model) -> None:
+    """A scene's octree (``SceneObstacle.obstacle``) is built on first use: states the occupancy grid clears,
+    the fixed geoms (pedestal, base) included, never build it; points inside the pedestal make every state
+    invalid (coal, on the octree then built)."""
+    ck = CollisionChecker(model)
+    q = np.concatenate((IK_SEED, ROBOT.hand.joint_values("power", 0.0)))[None, :]
+    far = PlanningScene.from_points(grid([-0.9, 0.5, 0.1], [-0.7, 0.7, 0.3]))  # behind the robot, clear of it
+    assert ck.valid(q, far.full)[0] and not far.full.built
+    centres, _ = ck._fixed_balls
+    inside = PlanningScene.from_points(centres[:1] + np.array([[0.0, 0.0, 0.0], [0.001, 0.0, 0.0]]))
+    assert not ck.valid(q, inside.full)[0] and inside.full.built
+    assert ck.valid(q, PlanningScene.empty().full)[0]
+
+
 def test_clear_space_tests_never_clear_a_geom_that_coal_finds_in_contact(model, captured_scene) -> None:
     import coal
 

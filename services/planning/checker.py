@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import logging
 import threading
+import weakref
 from typing import Sequence
 
 import coal
@@ -54,7 +55,6 @@ log = logging.getLogger(__name__)
 
 _COVER_SPACING_HAND, _COVER_SPACING_ARM = 0.01, 0.02  # [m] outer sphere covers (the search's own spacings)
 _FIRST_CHUNK = 16  # states of a motion checked before the rest (coarse-to-fine: a colliding motion stops early)
-_CACHE = 8  # scenes whose occupancy grid a checker keeps
 _REGION_MARGIN = 0.1  # [m] the occupancy region beyond the robot's reach (hand standoffs; beyond it coal decides)
 _warm_lock = threading.Lock()
 _warmed: list[bool] = []  # the kernels ran once in this process (``CollisionChecker._warm_up``)
@@ -138,6 +138,13 @@ class CollisionChecker:
         tables = {spacing: SphereTable(self._geoms, spacing) for spacing in (_COVER_SPACING_HAND, _COVER_SPACING_ARM)}
         covers = [tables[_COVER_SPACING_HAND if g in hand else _COVER_SPACING_ARM].outer[g] for g in range(self.n_geoms)]
         self._cover_n = np.array([len(r) for _, r in covers])  # spheres per geom (``_pair_side`` compares them)
+        # the fixed geoms' sphere covers in the world (no joint moves them): a scene whose occupancy grid every
+        # sphere clears needs no coal check of them (nor its octree, ``SceneObstacle.obstacle``)
+        self._fixed_balls = (np.zeros((0, 3)), np.zeros(0))
+        if self.fixed_ids:
+            R_f, t_f = model._placements_pinocchio(model.q_full(model.home_q_arm)[None, :], list(self.fixed_ids))
+            self._fixed_balls = (np.vstack([covers[g][0] @ R_f[0, n].T + t_f[0, n] for n, g in enumerate(self.fixed_ids)]),
+                                 np.concatenate([covers[g][1] for g in self.fixed_ids]))
         for g in self.fixed_ids:  # never placed against the scene, and in self pairs measured exactly unless they
             covers[g] = (self._centre_local[g][None, :], self._radius[g:g + 1])  # are no primitive: one sphere then
         # every geom's outer spheres in one flat list: centres (N, 3) in the geom's frame, radii (N,) [m]; geom g's
@@ -155,8 +162,10 @@ class CollisionChecker:
         self._pair_params = np.array([np.zeros(4) if pr is None else pr[1] for pr in prims]).reshape(-1, 4)
         self._request = coal.CollisionRequest()
         self._result = coal.CollisionResult()
-        self._fixed_cache: dict[int, tuple[SceneObstacle, bool]] = {}
-        self._occupancy_cache: dict[int, tuple[SceneObstacle, Occupancy | None]] = {}
+        # per scene, kept only while the scene lives (a request's scene is dropped with the request: no growth)
+        self._fixed_cache: weakref.WeakKeyDictionary[SceneObstacle, bool] = weakref.WeakKeyDictionary()
+        self._occupancy_cache: weakref.WeakKeyDictionary[SceneObstacle, Occupancy | None] = \
+            weakref.WeakKeyDictionary()
         self._reach_cache: dict[bytes, float] = {}
         self.weights = self._lever_arms()
         self.weights.setflags(write=False)
@@ -253,31 +262,29 @@ class CollisionChecker:
 
     # ------------------------------------------------------------------------------------ scene tests
     def _fixed_free(self, scene: SceneObstacle) -> bool:
-        hit = self._fixed_cache.get(id(scene))
-        if hit is not None and hit[0] is scene:
-            return hit[1]
-        if len(self._fixed_cache) > 32:
-            self._fixed_cache.clear()
+        hit = self._fixed_cache.get(scene)
+        if hit is not None:
+            return hit
         free = True
-        if scene.obstacle is not None and self.fixed_ids:
+        occ = None if scene.empty or not self.fixed_ids else self.occupancy(scene)
+        if occ is not None and bool(np.all(occ.clear_spheres(*self._fixed_balls))):
+            pass  # every fixed geom's ball meets no occupied cell: none touches the octree
+        elif not scene.empty and self.fixed_ids:
             q = self.model.q_full(self.model.home_q_arm)
             free = not self.model.arm_in_collision(q, scene.obstacle, self.fixed_ids, include_self=False)
-        self._fixed_cache[id(scene)] = (scene, free)
+        self._fixed_cache[scene] = free
         return free
 
     def occupancy(self, scene: SceneObstacle) -> Occupancy | None:
-        """The scene's occupancy grid over the robot's reach (built on first use, kept for a few scenes), or
+        """The scene's occupancy grid over the robot's reach (built on first use, kept while the scene lives), or
         None when the scene's obstacle is not an octree."""
-        hit = self._occupancy_cache.get(id(scene))
-        if hit is not None and hit[0] is scene:
-            return hit[1]
-        if len(self._occupancy_cache) >= _CACHE:
-            self._occupancy_cache.pop(next(iter(self._occupancy_cache)))
+        if scene in self._occupancy_cache:
+            return self._occupancy_cache[scene]
         if scene.points is not None:
             occ = Occupancy.from_points(scene.points, scene.resolution, self.region)
         else:
             occ = None if scene.obstacle is None else Occupancy.from_obstacle(scene.obstacle, self.region)
-        self._occupancy_cache[id(scene)] = (scene, occ)
+        self._occupancy_cache[scene] = occ
         return occ
 
     def _pending(self, R: np.ndarray, t: np.ndarray, shift: np.ndarray, ids: np.ndarray,
@@ -285,7 +292,7 @@ class CollisionChecker:
         """(S, k) bool: the geoms ``ids`` (k,) placed at R (S, G + 1, 3, 3), t (S, G + 1, 3) less ``shift``
         (S, 3) [m] that coal must check against the scene (the rest certainly touch nothing of it)."""
         S, k = R.shape[0], len(ids)
-        if scene.obstacle is None or k == 0 or S == 0:
+        if scene.empty or k == 0 or S == 0:
             return np.zeros((S, k), dtype=bool)
         occ = self.occupancy(scene)
         if occ is None:

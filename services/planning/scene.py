@@ -10,6 +10,7 @@ a kd-tree of the points (the broad phase when there is no grid) is built only wh
 from __future__ import annotations
 
 import itertools
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -24,20 +25,24 @@ __all__ = ["PlanningScene", "SceneObstacle"]
 _tokens = itertools.count(1)
 
 
-@dataclass(frozen=True, eq=False)
 class SceneObstacle:
     """One obstacle: a coal octree (or None when empty) and the points it was built from.
 
     Attributes:
-        obstacle: coal collision object, or None for nothing.
-        points: (N, 3) world points [m] the octree was built from (read-only), or None for an obstacle given
+        obstacle: coal collision object, or None for nothing. Built from the points on first use: the
+            checker's occupancy grid (from the points) clears most shapes, and coal is asked only about the
+            rest, so a plan whose checks the grid all clears never builds the octree.
+        points: (N, 3) world points [m] the octree is built from (read-only), or None for an obstacle given
             ready-made.
         resolution: the octree's leaf size [m] (0 when not built from points).
+        empty: nothing to collide with.
     """
 
-    obstacle: Obstacle
-    points: np.ndarray | None = None
-    resolution: float = 0.0
+    def __init__(self, obstacle: Obstacle, points: np.ndarray | None = None, resolution: float = 0.0) -> None:
+        self._given = obstacle
+        self.points = points
+        self.resolution = float(resolution)
+        self._lock = threading.Lock()
 
     @classmethod
     def from_points(cls, points_world: np.ndarray, resolution: float) -> "SceneObstacle":
@@ -45,7 +50,24 @@ class SceneObstacle:
             return cls(None)
         points = np.array(points_world, dtype=np.float64)
         points.setflags(write=False)
-        return cls(obstacle_from_points(points, resolution), points, float(resolution))
+        return cls(None, points, float(resolution))
+
+    @property
+    def built(self) -> bool:
+        """Whether the octree exists (given, or built from the points on a first use)."""
+        return self._given is not None
+
+    @property
+    def empty(self) -> bool:
+        return self._given is None and self.points is None
+
+    @property
+    def obstacle(self) -> Obstacle:
+        if self._given is None and self.points is not None:
+            with self._lock:
+                if self._given is None:
+                    self._given = obstacle_from_points(self.points, self.resolution)
+        return self._given
 
     @cached_property
     def tree(self) -> cKDTree | None:
