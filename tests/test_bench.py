@@ -235,6 +235,11 @@ def test_latency_end_to_end(tmp_path: Path) -> None:
     assert all(r["ms"] > 0 for r in scaling["points"] + scaling["cloud"])
     assert (tmp_path / "latency_scaling.png").stat().st_size > 0
     assert "| 40 |" in result["markdown"]
+    checker = scaling["checker"]  # the batched checker keeps exactly what coal keeps, and says how much faster
+    assert checker["batched_candidates"] == checker["coal_candidates"] > 0
+    assert checker["kept_by_batched_only"] == checker["kept_by_coal_only"] == 0
+    assert checker["compiled_checks_per_s"] > 0 and checker["coal_checks_per_s"] > 0
+    assert "Batched checker against coal" in result["markdown"]
 
 
 MICRO = {  # the micro-benchmarks at their smallest: each runs, and says what it measured

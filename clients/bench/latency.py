@@ -11,6 +11,10 @@ stage; the server's resident memory as requests go on; and how the search's cost
    frame against the number of grasp points (5, 10, 20, 40: the first k of perception's top 40, taken 1 cm
    apart instead of the default 2.5 cm, which leaves about 25 on this frame's box) and against the
    cloud's size (every 4th, 2nd and every point, 20 grasp points); a table and ``latency_scaling.png``.
+3. The batched checker against coal (with the scaling; ``checker_against_coal``): the search on the frame's first
+   5 grasp points with the grid, distance field and compiled tests and with coal for every check, the
+   candidates each keeps compared (the disagreements must be 0: the fast verdicts are exact); and checks per
+   second of one hand geom, compiled against coal, on the same random poses.
 
 Numbers only: nothing here asserts a time. Goals (issue 13): whole p50 <= 150 ms, p99 <= 400 ms; search p50
 <= 50 ms; score p50 <= 10 ms; plan p50 <= 30 ms.
@@ -38,6 +42,7 @@ log = logging.getLogger(__name__)
 SCENES = ("table_box", "table_kitchen")
 OPTIONS = (SuiteOption("--repeats", int, 3, "searches per scaling point (0: no scaling table)"),)
 POINT_COUNTS = (5, 10, 20, 40)
+CHECKED_POINTS = 5  # grasp points of the search run with coal for every check (part 3)
 CLOUD_STRIDES = (4, 2, 1)
 MEMORY_AT = (1, 10, 100)
 
@@ -153,7 +158,48 @@ def search_scaling(seed: int = 0, repeats: int = 3) -> dict:
     for stride in CLOUD_STRIDES:
         ms, n = timed(k_cloud, stride)
         rows_c.append({"cloud_points": int(len(cloud[::stride])), "grasp_points": k_cloud, "ms": ms, "candidates": n})
-    return {"points": rows_k, "cloud": rows_c, "repeats": max(1, repeats)}
+    return {"points": rows_k, "cloud": rows_c, "repeats": max(1, repeats),
+            "checker": checker_against_coal(robot.model, cloud, labels, points, segments, seed)}
+
+
+def checker_against_coal(model, cloud, labels, points, segments, seed: int, k: int = CHECKED_POINTS) -> dict:
+    """The batched checker against coal (module docstring, part 3): the search on the first ``k`` grasp points
+    of the frame with the grid, distance field and compiled tests, and with coal asked every check, the
+    candidates compared (disagreements: kept by one and not the other, by configuration); and checks per second,
+    compiled against coal, on the same random hand poses in ``bench search``'s box scene
+    (``search.collision_rates``)."""
+    import numpy as np
+
+    from stairgrasp.services.robot_model import obstacle_from_points
+    from stairgrasp.services.search import SearchConfig, expand
+
+    from .search import box_scene, collision_rates
+
+    k = min(k, len(points))
+    obstacle = obstacle_from_points(cloud)
+    runs = {}
+    configs = (("batched", SearchConfig(mode="full")), ("coal", SearchConfig(mode="full", grid_min_configs=10**9)))
+    for name, cfg in configs:
+        t0 = time.perf_counter()
+        found = expand(points[:k], obstacle, model, config=cfg, segment_ids=segments[:k], cloud=cloud, labels=labels)
+        runs[name] = (found, (time.perf_counter() - t0) * 1e3)
+
+    def keys(found) -> set:
+        c = found.candidates
+        return {(int(c.point_index[i]), int(c.spread[i]), float(c.opening[i]), float(c.standoff[i]),
+                 c.q_arm[i].tobytes()) for i in range(len(c))}
+
+    fast, exact = keys(runs["batched"][0]), keys(runs["coal"][0])
+    rates = collision_rates(model, obstacle_from_points(box_scene(np.random.default_rng(seed), 0.75, (0.55, 0.0),
+                                                                  (0.06, 0.08, 0.12)).cloud, 0.01),
+                            np.random.default_rng(seed))
+    compiled = rates["hand_geom_classified_per_s (compiled grid + field + cube tests, grid built)"]
+    return {"grasp_points": k, "batched_ms": runs["batched"][1], "coal_ms": runs["coal"][1],
+            "batched_candidates": len(fast), "coal_candidates": len(exact),
+            "kept_by_batched_only": len(fast - exact), "kept_by_coal_only": len(exact - fast),
+            "coal_checks_per_s": rates["hand_geom_checks_per_s"], "compiled_checks_per_s": compiled,
+            "ratio": compiled / rates["hand_geom_checks_per_s"],
+            "left_to_coal_percent": rates["hand_geom_left_to_coal (compiled) [%]"]}
 
 
 def _plot_scaling(scaling: dict, path: Path) -> Path | None:
@@ -214,11 +260,20 @@ def run(options: BenchOptions) -> dict:
         scaling = search_scaling(options.seed, repeats)
         md += ("\n### search against its work (table_box frame, full mode, octree included, median of "
                f"{scaling['repeats']})\n\n| grasp points | cloud points | candidates | search [ms] |\n|---|---|---|---|\n")
+        c = scaling["checker"]
+        md_checker = (f"\nBatched checker against coal (part 3): the search on {c['grasp_points']} grasp points of "
+                      f"the frame {c['batched_ms']:.0f} ms batched, {c['coal_ms']:.0f} ms with coal for every check; "
+                      f"candidates {c['batched_candidates']} vs {c['coal_candidates']}, kept by one only: "
+                      f"{c['kept_by_batched_only']} / {c['kept_by_coal_only']}. Hand geom checks on the same random "
+                      f"poses (`bench search`'s box scene): {c['compiled_checks_per_s']:.0f}/s compiled (grid, field, "
+                      f"cube tests; {c['left_to_coal_percent']:.2f}% left to coal) vs {c['coal_checks_per_s']:.0f}/s "
+                      f"coal, ratio {c['ratio']:.1f}.\n")
         full_cloud = scaling["cloud"][-1]["cloud_points"] if scaling["cloud"] else 0
         md += "".join(f"| {r['grasp_points']} | {full_cloud} | {r['candidates']} | {_fmt(r['ms'])} |\n"
                       for r in scaling["points"])
         md += "".join(f"| {r['grasp_points']} | {r['cloud_points']} | {r['candidates']} | {_fmt(r['ms'])} |\n"
                       for r in scaling["cloud"])
+        md += md_checker
         out_dir = Path(options.out_dir or Path("bench-results") / "latency")
         png = _plot_scaling(scaling, out_dir / "latency_scaling.png")
         if png is not None:

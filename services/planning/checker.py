@@ -143,7 +143,8 @@ class CollisionChecker:
         self._fixed_balls = (np.zeros((0, 3)), np.zeros(0))
         if self.fixed_ids:
             R_f, t_f = model._placements_pinocchio(model.q_full(model.home_q_arm)[None, :], list(self.fixed_ids))
-            self._fixed_balls = (np.vstack([covers[g][0] @ R_f[0, n].T + t_f[0, n] for n, g in enumerate(self.fixed_ids)]),
+            self._fixed_balls = (np.vstack([covers[g][0] @ R_f[0, n].T + t_f[0, n]
+                                            for n, g in enumerate(self.fixed_ids)]),
                                  np.concatenate([covers[g][1] for g in self.fixed_ids]))
         for g in self.fixed_ids:  # never placed against the scene, and in self pairs measured exactly unless they
             covers[g] = (self._centre_local[g][None, :], self._radius[g:g + 1])  # are no primitive: one sphere then
