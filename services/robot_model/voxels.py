@@ -23,6 +23,7 @@ them is) tells FREE shapes only.
 
 from __future__ import annotations
 
+import functools
 import weakref
 from dataclasses import dataclass, replace
 from typing import Sequence
@@ -110,11 +111,9 @@ class VoxelGrid:
         if cells.lo.shape[0] == 0:
             return cls(res, np.zeros(3, np.int64), np.zeros((1, 1, 1), bool), np.zeros((2, 2, 2), np.int32),
                        exact=coarsen == 1)
-        lo, hi, n_side = cells.lo, cells.hi, cells.n_side
-        if coarsen > 1:  # the coarse cells covering each node
-            lo, hi = lo // coarsen, -((-hi) // coarsen)
-            n_side = np.where(np.all(hi - lo == 1, axis=1), 1, 2)
-        index_min, index_max = lo.min(axis=0), hi.max(axis=0)
+        # the bounds of the (coarse) cells: floor and ceiling division keep the order, so the nodes' bounds
+        # divided are the divided nodes' bounds
+        index_min, index_max = cells.bounds[0] // coarsen, -((-cells.bounds[1]) // coarsen)
         complete = True
         unknown = np.zeros((2, 3), dtype=bool)
         if region is not None:
@@ -129,6 +128,10 @@ class VoxelGrid:
         shape = index_max - index_min
         if int(np.prod(shape)) > max_cells:
             return None
+        lo, hi, n_side = cells.lo, cells.hi, cells.n_side
+        if coarsen > 1:  # the coarse cells covering each node
+            lo, hi = lo // coarsen, -((-hi) // coarsen)
+            n_side = np.where(np.all(hi - lo == 1, axis=1), 1, 2)
         occ = np.zeros(tuple(shape), dtype=bool)
         rel_lo, rel_hi = np.clip(lo - index_min, 0, shape), np.clip(hi - index_min, 0, shape)
         inside = np.all(rel_hi > rel_lo, axis=1)  # nodes (partly) in the grid
@@ -355,6 +358,11 @@ class OctreeCells:
     lo: np.ndarray
     hi: np.ndarray
     n_side: np.ndarray
+
+    @functools.cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The first cell (3,) and one past the last (3,) over all nodes (not empty)."""
+        return self.lo.min(axis=0), self.hi.max(axis=0)
 
 
 _SOURCES: "weakref.WeakKeyDictionary[object, tuple[np.ndarray, float]]" = weakref.WeakKeyDictionary()
