@@ -143,3 +143,4 @@ def test_compiled_solve_is_the_numpy_solve(wam: RobotModel) -> None:
     T = np.array([wam.fk_arm(x) for x in q_true])
     np.testing.assert_allclose(p, T[:, :3, 3], atol=1e-12)
     np.testing.assert_allclose(z, T[:, :3, 2], atol=1e-12)
+    np.testing.assert_allclose(ik.palm_poses(q_true), T, atol=1e-12)  # the whole pose (the search's rolls)

@@ -275,12 +275,28 @@ def first_clearing_profile(profile: np.ndarray, fingers: np.ndarray, bounds: np.
     profile = np.ascontiguousarray(profile, dtype=np.float64)
     fingers = np.ascontiguousarray(fingers, dtype=np.float64)
     usable = np.all(np.asarray(bounds) >= clearance, axis=1)  # (O,)
-    occupied = [np.flatnonzero(np.any(np.isfinite(fingers[o]), axis=1)) for o in range(fingers.shape[0])]
-    starts = np.cumsum([0] + [len(b) for b in occupied]).astype(np.int64)
-    bins = np.concatenate(occupied).astype(np.int64) if occupied else np.zeros(0, np.int64)
+    bins, starts = _occupied_bins(fingers)
     out = np.full(profile.shape[0], -1, dtype=np.int64)
     _clearing_pass(profile, fingers, usable, bins, starts, float(clearance), out)
     return out
+
+
+def _occupied_bins(fingers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The depth bins each opening's links occupy (``fingers`` (O, B, 2)), flat, and where each opening's
+    start (O + 1,); kept for the last few finger tables (a search asks the same table per grasp point)."""
+    key = (fingers.shape, fingers.tobytes())
+    hit = _BINS.get(key)
+    if hit is None:
+        occupied = [np.flatnonzero(np.any(np.isfinite(fingers[o]), axis=1)) for o in range(fingers.shape[0])]
+        starts = np.cumsum([0] + [len(b) for b in occupied]).astype(np.int64)
+        bins = np.concatenate(occupied).astype(np.int64) if occupied else np.zeros(0, np.int64)
+        if len(_BINS) >= 16:
+            _BINS.pop(next(iter(_BINS)))
+        hit = _BINS[key] = (bins, starts)
+    return hit
+
+
+_BINS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 
 @numba.njit(cache=True, nogil=True)

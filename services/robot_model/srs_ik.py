@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from stairgrasp.services.robot_model.errors import RobotModelError
-from stairgrasp.services.robot_model.srs_kernel import palm_rows, solve_rows
+from stairgrasp.services.robot_model.srs_kernel import palm_poses, palm_rows, solve_rows
 
 __all__ = ["SRSConfig", "SphericalWristIK", "joint_axis"]
 
@@ -153,6 +153,7 @@ class SphericalWristIK:
         data = ik_model.createData()
         pin.framesForwardKinematics(ik_model, data, np.zeros(7))
         self.p0 = data.oMf[palm_frame_id].translation.copy()  # (3,) palm origin at q = 0
+        self.T0 = data.oMf[palm_frame_id].homogeneous.copy()  # (4, 4) palm pose at q = 0
 
     @classmethod
     def from_model(cls, ik_model: pin.Model, palm_frame_id: int, lower: np.ndarray, upper: np.ndarray,
@@ -188,10 +189,12 @@ class SphericalWristIK:
         # axes) must be pinocchio's forward kinematics: compared here on random configurations
         q_test = np.random.default_rng(0).uniform(-np.pi, np.pi, (32, 7))
         p_poe, z_poe = palm_rows(q_test, axes, origins, p0, z0)
-        for q, p, z in zip(q_test, p_poe, z_poe):
+        T_poe = palm_poses(q_test, axes, origins, palm.homogeneous.copy())
+        for q, p, z, T in zip(q_test, p_poe, z_poe, T_poe):
             pin.framesForwardKinematics(ik_model, data, q)
             M = data.oMf[palm_frame_id]
-            if np.linalg.norm(M.translation - p) > 1e-9 or np.linalg.norm(M.rotation[:, 2] - z) > 1e-9:
+            if np.linalg.norm(M.translation - p) > 1e-9 or np.linalg.norm(M.rotation[:, 2] - z) > 1e-9 \
+                    or np.abs(M.homogeneous - T).max() > 1e-9:
                 log.warning("closed-form IK: the product of exponentials disagrees with pinocchio; not used")
                 return None
         log.debug("closed-form IK: shoulder %s, wrist %s, wrist to palm %.4f m", S, W, L)
@@ -295,6 +298,12 @@ class SphericalWristIK:
         q = seeds.copy()
         q[ok, :6] = np.clip(Q.reshape(B, -1, 6)[np.flatnonzero(ok), best[ok]], self.lower[:6], self.upper[:6])
         return q, ok, ok4
+
+    def palm_poses(self, q: np.ndarray) -> np.ndarray:
+        """Palm poses (B, 4, 4) at arm configurations q (B, 7): the compiled product of exponentials (checked
+        against pinocchio's forward kinematics when the solver is built)."""
+        return palm_poses(np.ascontiguousarray(np.asarray(q, dtype=np.float64).reshape(-1, 7)), self.axes,
+                          self.origins, self.T0)
 
     def _fk_agrees(self, q: np.ndarray, P: np.ndarray, O: np.ndarray, ok: np.ndarray,
                    compiled: bool = True) -> np.ndarray:

@@ -205,3 +205,25 @@ def palm_rows(q: np.ndarray, axes: np.ndarray, origins: np.ndarray, p0: np.ndarr
         p[b, 0], p[b, 1], p[b, 2] = p0_, p1_, p2_
         z[b, 0], z[b, 1], z[b, 2] = z0_, z1_, z2_
     return p, z
+
+
+@numba.njit(cache=True, nogil=True)
+def palm_poses(q: np.ndarray, axes: np.ndarray, origins: np.ndarray, T0: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """Palm poses (B, 4, 4) at q (B, 7) by the product of exponentials of the zero configuration (palm pose
+    ``T0`` (4, 4) at q = 0; as ``palm_rows``, the rotation's three columns turned with the origin)."""
+    B, J = q.shape
+    out = np.zeros((B, 4, 4))
+    for b in range(B):
+        p0_, p1_, p2_ = T0[0, 3], T0[1, 3], T0[2, 3]
+        for j in range(J - 1, -1, -1):
+            o = origins[j]
+            r0, r1, r2 = _rotate(axes[j], q[b, j], p0_ - o[0], p1_ - o[1], p2_ - o[2])
+            p0_, p1_, p2_ = r0 + o[0], r1 + o[1], r2 + o[2]
+        out[b, 0, 3], out[b, 1, 3], out[b, 2, 3] = p0_, p1_, p2_
+        for c in range(3):
+            v0, v1, v2 = T0[0, c], T0[1, c], T0[2, c]
+            for j in range(J - 1, -1, -1):
+                v0, v1, v2 = _rotate(axes[j], q[b, j], v0, v1, v2)
+            out[b, 0, c], out[b, 1, c], out[b, 2, c] = v0, v1, v2
+        out[b, 3, 3] = 1.0
+    return out

@@ -171,7 +171,8 @@ def expand(
     else:
         solved_all = None
 
-    configs: list[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]] = []  # (k, q_arm, out, standoff, p_palm)
+    # (k, q_arm, out, standoff, palm site or None: p_k - standoff * out)
+    configs: list[tuple[int, np.ndarray, np.ndarray, float, np.ndarray | None]] = []
     for n_todo, (k, p, directions) in enumerate(todo):
         if config.mode == "full":
             counts["standoffs"] += len(directions) * len(standoffs)
@@ -181,7 +182,7 @@ def expand(
                 solved = [row for s in standoffs for row in clock.run(
                     "ik", _solve_directions, model, p, float(s), directions, by_direction, home, config, rng)]
             counts["ik_failed"] += len(directions) * len(standoffs) - len(solved)
-            configs.extend((k, q, out, s, p - s * out) for q, _, _, out, s in solved)
+            configs.extend((k, q, out, s, None) for q, _, _, out, s in solved)  # palm site: p - s out
         else:
             sols = clock.run("ik", solve_ik, model, p, None, home, config.ik)
             if not sols:
@@ -347,7 +348,8 @@ def _roll_all(model: RobotModel, points: np.ndarray,
     q[:, roll_k] = np.tile(rolls, len(configs))
     index = np.repeat(np.arange(len(configs)), n_r)
     if model.palm_roll_sign is not None:
-        T0 = np.array([model.fk_arm(q_ik) for q_ik in Q_ik])  # (C, 4, 4)
+        T0 = model.closed_form_ik.palm_poses(Q_ik) if model.closed_form_ik is not None \
+            else np.array([model.fk_arm(q_ik) for q_ik in Q_ik])  # (C, 4, 4)
         angle = model.palm_roll_sign * (q[:, roll_k] - Q_ik[index, roll_k])
         c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
         T = T0[index]
@@ -357,7 +359,8 @@ def _roll_all(model: RobotModel, points: np.ndarray,
         return _Records(index, q, T)
     keep, Ts = [], []
     for n in range(q.shape[0]):
-        _, _, out, _, p = configs[index[n]]
+        k, _, out, s, p = configs[index[n]]
+        p = points[k] - s * out if p is None else p
         T = model.fk_arm(q[n])
         if not palm_matches(T, p, out, config.ik):  # the roll moved the palm on this arm
             sols = clock.run("ik", solve_ik, model, p, out, q[n], config.ik, {roll_k: float(q[n, roll_k])})
