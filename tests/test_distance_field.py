@@ -199,7 +199,7 @@ def test_kernels_split_over_threads_give_the_one_thread_answers(stair2: RobotMod
     parts = []
     out = threads.split_rows(10 * threads.MIN_ROWS, lambda lo, hi: parts.append((lo, hi)) or np.arange(lo, hi))
     np.testing.assert_array_equal(out, np.arange(10 * threads.MIN_ROWS))
-    assert len(parts) == 3 and sorted(parts)[0][0] == 0
+    assert len(parts) == min(3 * threads.PARTS_PER_THREAD, 10) and sorted(parts)[0][0] == 0
     monkeypatch.setenv("STAIRGRASP_KERNEL_THREADS", "0")
     with pytest.raises(ValueError, match="STAIRGRASP_KERNEL_THREADS"):
         threads.kernel_threads()

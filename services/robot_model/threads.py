@@ -2,7 +2,7 @@
 
 The batched checks (``grid_verdicts``, ``cube_tests``, ``self_pairs``, ``aperture``) are numba kernels that
 release the GIL (``nogil=True``) and treat their rows independently, so a large batch is cut into contiguous
-parts, one per core: the calling thread runs the first, a process-wide pool the others, and the parts'
+parts, a few per core, taken in turn by the calling thread and a process-wide pool's threads, and the parts'
 outputs are joined in order. The answers are those of one call over all rows (each row's arithmetic is the
 same). The pool is made per process on first use (after a fork the parent's pool threads do not exist), its
 size is the cores less one (the caller is the other), at most ``MAX_THREADS``; ``STAIRGRASP_KERNEL_THREADS``
@@ -19,10 +19,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["MAX_THREADS", "MIN_ROWS", "kernel_threads", "split_rows"]
+__all__ = ["MAX_THREADS", "MIN_ROWS", "PARTS_PER_THREAD", "kernel_threads", "split_rows"]
 
 MAX_THREADS = 4
 MIN_ROWS = 512  # a part has at least this many rows (below it the hand-off costs more than it saves)
+PARTS_PER_THREAD = 4  # parts a batch is cut into per thread, at most (balance against per-part cost)
 
 _lock = threading.Lock()
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (pid, pool)
@@ -55,12 +56,28 @@ def _executor(n: int) -> ThreadPoolExecutor:
 def split_rows(n_rows: int, run: Callable[[int, int], np.ndarray]) -> np.ndarray:
     """``run(lo, hi)`` (the kernel on rows lo..hi, returning an array over them) over ``n_rows`` rows in
     contiguous parts on the kernel threads, the parts concatenated in order (one call when the batch is small
-    or there is one thread)."""
-    parts = min(kernel_threads(), n_rows // MIN_ROWS)
-    if parts <= 1:
+    or there is one thread). There are up to ``PARTS_PER_THREAD`` parts a thread, taken in turn by whichever
+    thread is free (the calling thread among them), so rows of unequal cost still keep every core busy."""
+    threads = kernel_threads()
+    parts = min(threads * PARTS_PER_THREAD, n_rows // MIN_ROWS)
+    if threads <= 1 or parts <= 1:
         return run(0, n_rows)
     bounds = np.linspace(0, n_rows, parts + 1).astype(np.int64).tolist()
-    pool = _executor(parts)
-    futures = [pool.submit(run, lo, hi) for lo, hi in zip(bounds[1:-1], bounds[2:])]
-    first = run(bounds[0], bounds[1])
-    return np.concatenate([first] + [f.result() for f in futures])
+    results: list[np.ndarray | None] = [None] * parts
+    taken = iter(range(parts))
+    lock = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with lock:
+                k = next(taken, None)
+            if k is None:
+                return
+            results[k] = run(bounds[k], bounds[k + 1])
+
+    pool = _executor(threads)
+    futures = [pool.submit(work) for _ in range(min(threads, parts) - 1)]
+    work()
+    for f in futures:
+        f.result()
+    return np.concatenate(results)
