@@ -15,11 +15,11 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-__all__ = ["MAX_THREADS", "MIN_ROWS", "PARTS_PER_THREAD", "kernel_threads", "split_rows"]
+__all__ = ["MAX_THREADS", "MIN_ROWS", "PARTS_PER_THREAD", "in_background", "kernel_threads", "split_rows"]
 
 MAX_THREADS = 4
 MIN_ROWS = 512  # a part has at least this many rows (below it the hand-off costs more than it saves)
@@ -81,3 +81,12 @@ def split_rows(n_rows: int, run: Callable[[int, int], np.ndarray]) -> np.ndarray
     for f in futures:
         f.result()
     return np.concatenate(results)
+
+
+def in_background(fn: Callable[..., object], *args: object) -> Future | None:
+    """``fn(*args)`` started on a kernel thread (a job that releases the GIL, to overlap with the caller's work),
+    or None when there is one kernel thread (the caller then runs it itself when it needs the result)."""
+    threads = kernel_threads()
+    if threads <= 1:
+        return None
+    return _executor(threads).submit(fn, *args)

@@ -40,6 +40,7 @@ import numpy as np
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
 from stairgrasp.services.robot_model.aperture import clearing_starts
 from stairgrasp.services.robot_model.candidate import CandidateBatch, Funnel
+from stairgrasp.services.robot_model.threads import in_background
 from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
 from stairgrasp.services.search.directions import approach_direction, azimuth, palm_matches
@@ -132,6 +133,12 @@ def expand(
     standoff = config.contact_margin  # the hand checks' back-off at the close pose [m]
     standoffs = config.standoffs(model.hand_front_extent())  # (G,) palm site to the grasp point [m]
     home = np.asarray(model.home_q_arm)
+    # the scene's grids and distance field (``_voxel_grids``; scipy's transform releases the GIL) built on a
+    # kernel thread while the IK and the rolls run here; a small search never asks for them
+    model.hand_shapes()  # built here, not on the other thread (the model is not thread-safe)
+    grid_job = None
+    if obstacle is not None and config.mode == "full":
+        grid_job = in_background(_voxel_grids, obstacle, points, model, table, standoff + float(standoffs.max()))
     by_direction: dict[tuple[float, float, float], np.ndarray] = {}  # (yaw, pitch, s) -> last IK solution
     rng = np.random.default_rng(config.ik.rng_seed)
 
@@ -212,8 +219,11 @@ def expand(
     # search (full mode)
     voxels, arm_grids = None, None
     if obstacle is not None and len(rec.config) >= config.grid_min_configs:
-        voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table,
-                                      standoff + float(standoffs.max()))
+        if grid_job is not None:
+            voxels, arm_grids = clock.run("arm_collision", grid_job.result)
+        else:
+            voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table,
+                                          standoff + float(standoffs.max()))
     # one arm check per run of rows with the same roll-independent part of q_arm (an IK solution's rolls are
     # consecutive), at the first roll of the run, as a roll-by-roll search would
     part = rec.q_arm[:, :roll_k]
