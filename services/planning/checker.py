@@ -268,9 +268,8 @@ class CollisionChecker:
             return hit
         free = True
         occ = None if scene.empty or not self.fixed_ids else self.occupancy(scene)
-        if occ is not None and bool(np.all(occ.clear_spheres(*self._fixed_balls))):
-            pass  # every fixed geom's ball meets no occupied cell: none touches the octree
-        elif not scene.empty and self.fixed_ids:
+        # coal only when some fixed geom's cover sphere meets an occupied cell of the grid (or there is no grid)
+        if not scene.empty and self.fixed_ids and (occ is None or not np.all(occ.clear_spheres(*self._fixed_balls))):
             q = self.model.q_full(self.model.home_q_arm)
             free = not self.model.arm_in_collision(q, scene.obstacle, self.fixed_ids, include_self=False)
         self._fixed_cache[scene] = free

@@ -268,7 +268,6 @@ def expand(
     H_table = np.array([[table.entries[(sp, op)][0] if (sp, op) in table.entries else q_hand_open
                          for op in openings] for sp in spreads])  # (S, O, n_hand)
     config_of = rec.config[kept_n]
-    point_of_config = np.array([c[0] for c in configs], dtype=np.int64)
     standoff_of_config = np.array([c[3] for c in configs], dtype=np.float64)
     candidates = CandidateBatch(rec.q_arm[kept_n], H_table[kept_spreads, kept_o], rec.T_world_palm[kept_n], spreads,
                                 kept_spreads, np.asarray(openings, np.float64)[kept_o],
