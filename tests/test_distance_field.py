@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from test_robot_model import _cloud, stair2  # noqa: F401 (the fixture)
+from test_search import route_counts
 
 from stairgrasp.services.robot_model import RobotModel, obstacle_from_points
 from stairgrasp.services.robot_model.distance_field import DistanceField, SphereTable, sphere_cover
@@ -172,7 +173,7 @@ def test_search_with_the_field_keeps_exactly_the_coal_candidates(stair2: RobotMo
     fast = expand(points, obstacle, stair2, config=SearchConfig(mode="full", grid_min_configs=0))
     exact = expand(points, obstacle, stair2, config=SearchConfig(mode="full", grid_min_configs=10**9))
     assert _keys(fast.candidates) == _keys(exact.candidates) and fast.candidates
-    counts = [{k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} for r in (fast, exact)]
+    counts = [route_counts(r.funnel) for r in (fast, exact)]
     assert counts[0] == counts[1] and counts[0]["no_free_opening"] > counts[0]["kept"]
 
 

@@ -34,6 +34,15 @@ from stairgrasp.services.search import (
 TABLE_Z = 0.70
 
 
+def route_counts(funnel, n_spreads: int = 2) -> dict:
+    """The funnel's counts that do not depend on the route the checks took (``Funnel``: with a scene grid the
+    palm's roll core is asked before the arm): the ``ms_*`` times left out and the palm-side and arm
+    collisions summed per (configuration, spread)."""
+    d = {k: v for k, v in funnel.as_dict().items() if not k.startswith("ms_")}
+    d["palm_side_or_arm"] = d.pop("palm_side_collision") + n_spreads * d.pop("arm_in_collision")
+    return d
+
+
 def box_surface(rng: np.random.Generator, centre, size, density: float = 40000.0) -> np.ndarray:
     """Points (N, 3) on a box's top face and its four sides (what a camera around the robot sees)."""
     c, h = np.asarray(centre, float), np.asarray(size, float) / 2
@@ -251,8 +260,8 @@ def test_stair2_full_search_keeps_feasible_candidates(wam, wam_scene, closed_for
     without_grid = expand(points, obstacle, wam, config=SearchConfig(closed_form_ik=closed_form,
                                                                      grid_min_configs=10**9))
     assert candidate_keys(r.candidates) == candidate_keys(without_grid.candidates)
-    assert {k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")} == {
-        k: v for k, v in without_grid.funnel.as_dict().items() if not k.startswith("ms_")}
+    assert route_counts(r.funnel) == route_counts(without_grid.funnel)
+    assert r.funnel.arm_in_collision <= without_grid.funnel.arm_in_collision
     assert r.candidates, r.funnel
     assert r.contact_margin == pytest.approx(SearchConfig().contact_margin)
     p_base = wam.T_world_base[:3, 3]
@@ -400,7 +409,7 @@ def test_scene_too_large_for_a_dense_grid_gives_the_same_candidates(wam, wam_sce
     for limit in (0, 10**9):
         r = expand(points, room, wam, config=SearchConfig(grid_min_configs=limit))
         keys.append(candidate_keys(r.candidates))
-        funnels.append({k: v for k, v in r.funnel.as_dict().items() if not k.startswith("ms_")})
+        funnels.append(route_counts(r.funnel))
         for c in r.candidates[::7]:
             assert not wam.in_collision(wam.q_full(c.q_arm, c.q_hand), room, standoff=r.contact_margin)
     assert keys[0] == keys[1] and keys[0] and funnels[0] == funnels[1]
@@ -603,3 +612,59 @@ def test_candidates_wire_round_trip_is_exact(arm7, full_on_lone_box) -> None:
     empty = candidates_to_wire("toy", arm7, (), p.Funnel())
     assert len(empty) == 0 and empty.q.shape == (0, arm7.n_arm + arm7.n_hand)
     assert len(candidates_from_wire(empty, arm7.n_arm)) == 0
+
+
+def test_the_palms_roll_core_lies_in_the_palm_at_every_roll_and_its_hits_are_coals(wam, wam_scene) -> None:
+    """``HandTable``'s roll core: balls on the palm's z axis inside the palm box, at every roll about that axis;
+    where ``palm_core_hits`` says a palm pose hits, coal finds the palm geom in the scene at every roll of
+    that pose (so ``free_openings`` would find no opening), and it does decide some poses of a real search."""
+    import coal
+
+    from stairgrasp.services.robot_model.voxels import VoxelGrid
+    from stairgrasp.services.search.openings import HandTable, free_openings, palm_core_hits
+    from stairgrasp.services.robot_model.voxels import ShapeTable
+
+    table = HandTable(wam, wam.hand.spread_names, wam.hand.opening_steps)
+    centres, radii = table.core_centres, table.core_radii
+    assert radii.size >= 1 and np.all(centres[:, :2] == 0.0) and radii.max() >= 0.03
+    palm = wam.hand_geom_ids.index(next(i for i in wam.hand_geom_ids
+                                        if wam.collision_model.geometryObjects[i].name.startswith("palm_geom")))
+    T_palm_geom = next(iter(table.entries.values()))[1][palm]
+    half = np.asarray(wam.collision_model.geometryObjects[wam.hand_geom_ids[palm]].geometry.halfSide)
+    rng = np.random.default_rng(21)
+    for c, r in zip(centres, radii):  # points of each ball, turned about z, in the palm box's frame
+        d = rng.normal(size=(500, 3))
+        p = c + d / np.linalg.norm(d, axis=1, keepdims=True) * r * rng.uniform(0, 1, (500, 1)) ** (1 / 3)
+        for roll in rng.uniform(-np.pi, np.pi, 8):
+            Rz = Rotation.from_euler("z", roll).as_matrix()
+            local = (p @ Rz.T - T_palm_geom[:3, 3]) @ T_palm_geom[:3, :3]
+            assert np.all(np.abs(local) <= half + 1e-12)
+
+    obstacle, points = wam_scene
+    grid = VoxelGrid.from_obstacle(obstacle).with_distance()
+    poses = []
+    for p in np.vstack((points, points + [0.0, 0.0, -0.05], points + [0.04, 0.0, -0.08])):  # on, in, beside
+        outs = np.array([approach_direction(y, pt, azimuth(p, wam.T_world_base[:3, 3]))
+                         for y in np.radians([-60, 0, 60]) for pt in np.radians([0, 45, 90])])
+        q, ok = wam.closed_form_ik.solve(p - 0.03 * outs, outs, np.tile(wam.home_q_arm, (len(outs), 1)))
+        poses += [wam.fk_arm(x) for x in q[ok]]
+    T = np.array(poses)
+    standoff = SearchConfig().contact_margin
+    hit = palm_core_hits(grid, table, T, standoff)
+    assert 3 <= hit.sum() < len(T)
+    box = wam.collision_model.geometryObjects[wam.hand_geom_ids[palm]].geometry
+    octree = obstacle.collisionGeometry()
+    shapes = ShapeTable(wam.hand_geometries(), 0.01)
+    for n in np.flatnonzero(hit):
+        for roll in np.radians(np.arange(-165, 166, 30)):
+            Tr = T[n].copy()
+            Tr[:3, :3] = T[n][:3, :3] @ Rotation.from_euler("z", roll).as_matrix()
+            G = Tr @ T_palm_geom
+            t = G[:3, 3] - standoff * Tr[:3, 2]
+            assert coal.collide(box, coal.Transform3s(G[:3, :3], t), octree, coal.Transform3s(),
+                                coal.CollisionRequest(), coal.CollisionResult())
+        q_arm = np.tile(wam.home_q_arm, (1, 1))
+        found, start = free_openings(wam, obstacle, grid, shapes, q_arm, T[n][None], wam.hand.spread_names,
+                                     wam.hand.opening_steps, table, standoff, lambda rows: np.zeros((rows.size, 2),
+                                                                                                   np.int64))
+        assert np.all(start == -2) and np.all(found == -1)

@@ -154,8 +154,12 @@ class Funnel:
     (``ik_failed`` also counts a roll whose locked-roll re-solve failed, on arms where the roll moves the
     palm); ``palm_side_collision`` (the palm or a knuckle hits the scene at the close pose: judged first),
     ``too_wide`` (no opening's fingertips clear the object across the closing direction),
-    ``no_free_opening`` and ``kept`` per (point, direction, standoff, roll, spread). ``ms_*``: wall time per
-    stage.
+    ``no_free_opening`` and ``kept`` per (point, direction, standoff, roll, spread). A configuration is counted
+    at the first check that rejects it, in the order checked: with a scene grid the palm's roll core
+    (``search.openings.palm_core_hits``: the palm side hits at every roll, counted ``palm_side_collision`` for
+    each spread) comes before the arm, so the split between ``arm_in_collision`` and ``palm_side_collision``
+    depends on the route while ``palm_side_collision + len(spreads) * arm_in_collision`` and the candidates do
+    not. ``ms_*``: wall time per stage.
     """
 
     targets: int = 0

@@ -45,7 +45,7 @@ from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
 from stairgrasp.services.search.config import SearchConfig, SearchConstraints
 from stairgrasp.services.search.directions import approach_direction, azimuth, palm_matches
 from stairgrasp.services.search.errors import SearchError
-from stairgrasp.services.search.openings import HandTable, free_openings
+from stairgrasp.services.search.openings import HandTable, free_openings, palm_core_hits
 from stairgrasp.services.search.result import SearchResult
 
 __all__ = ["expand"]
@@ -229,18 +229,27 @@ def expand(
     part = rec.q_arm[:, :roll_k]
     new_run = np.r_[True, np.any(part[1:] != part[:-1], axis=1)] if len(part) else np.zeros(0, dtype=bool)
     first, rec_check = np.flatnonzero(new_run), np.cumsum(new_run) - 1
-    arm_hit = np.zeros(0, dtype=bool)
-    if len(first):
-        check_q = np.tile(model.q_full(home, q_hand_open), (len(first), 1))
-        check_q[:, model.arm_idx_q] = rec.q_arm[first]
-        arm_hit = clock.run("arm_collision", model.arm_collisions, check_q, obstacle, arm_grids, arm_fixed,
-                            not arm_rolled_ids)
+    # the palm's roll core first (``palm_core_hits``): where it reaches into the scene, every roll's palm side
+    # hits, so the run's rows are palm-side collisions before the arm is asked (the roll turns the palm about
+    # its own out axis, so one look-up serves the run)
+    core_hit = np.zeros(len(first), dtype=bool)
+    if voxels is not None and model.palm_roll_sign is not None and len(first):
+        core_hit = clock.run("hand_collision", palm_core_hits, voxels, table, rec.T_world_palm[first], standoff)
+    arm_hit = core_hit.copy()
+    ask = np.flatnonzero(~core_hit)
+    if ask.size:
+        check_q = np.tile(model.q_full(home, q_hand_open), (ask.size, 1))
+        check_q[:, model.arm_idx_q] = rec.q_arm[first[ask]]
+        arm_hit[ask] = clock.run("arm_collision", model.arm_collisions, check_q, obstacle, arm_grids, arm_fixed,
+                                 not arm_rolled_ids)
+    core_rows = core_hit[rec_check] if len(first) else np.zeros(0, dtype=bool)
+    counts["palm_side_collision"] += len(spreads) * int(np.count_nonzero(core_rows))
     arm_free = ~arm_hit[rec_check]
     if arm_rolled_ids:
         for n in np.flatnonzero(arm_free):
             arm_free[n] = not clock.run("arm_collision", model.arm_in_collision,
                                         model.q_full(rec.q_arm[n], q_hand_open), obstacle, arm_rolled_ids)
-    counts["arm_in_collision"] += int(np.count_nonzero(~arm_free))
+    counts["arm_in_collision"] += int(np.count_nonzero(~arm_free & ~core_rows))
     free_rows = np.flatnonzero(arm_free)
     q_arm_all, T_all = rec.q_arm[free_rows], rec.T_world_palm[free_rows]
 

@@ -19,9 +19,10 @@ import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel
 from stairgrasp.services.robot_model.aperture import finger_bounds, finger_profile, profile_edges
+from stairgrasp.services.robot_model.distance_field import _HIT_DEPTH
 from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
 
-__all__ = ["HandTable", "free_openings", "smallest_opening"]
+__all__ = ["HandTable", "free_openings", "palm_core_hits", "smallest_opening"]
 
 
 def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | None, shapes: ShapeTable,
@@ -215,6 +216,59 @@ class HandTable:
         blocked = np.full((self.edges.size - 1, 2), -np.inf)
         self.profiles = {s: np.array([finger_profile(model, s, o, self.edges) if (s, o) in self.entries else blocked
                                       for o in openings]) for s in spreads}
+        fixed = [j for j in range(len(ids)) if not moved_by[ids[j]]]
+        placements = next(iter(self.entries.values()))[1] if self.entries else None
+        self.core_centres, self.core_radii = _roll_core(
+            [(model.collision_model.geometryObjects[ids[j]].geometry, placements[j]) for j in fixed]
+            if placements is not None else [])
+
+
+_MIN_CORE_RADIUS = 0.005  # [m] smaller core balls decide too little to be worth a look-up
+_MAX_CORE_BALLS = 8
+
+
+def _roll_core(geoms: list[tuple[object, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Balls centred on the palm's z axis, each inside one of the boxes ``geoms`` ((coal geometry, (4, 4)
+    placement in the palm frame); other shapes are passed over): centres (B, 3) with x = y = 0 exactly, radii
+    (B,) [m]. A turn of the palm about its z axis moves none of them, so a ball that reaches into the scene
+    blocks the hand at every roll, spread and opening (``palm_core_hits``). Per box, along the axis, the largest
+    ball first, then those not inside a ball already taken, down to ``_MIN_CORE_RADIUS``."""
+    balls: list[tuple[float, float]] = []  # (z, radius)
+    for geometry, T in geoms:
+        if type(geometry).__name__ != "Box":
+            continue
+        half = np.asarray(geometry.halfSide, dtype=np.float64)
+        R, c = T[:3, :3], T[:3, 3]
+        reach = float(np.linalg.norm(half))
+        z = np.linspace(c[2] - reach, c[2] + reach, 401)
+        # a ball at (0, 0, z) lies inside the box when, along each box axis, its offset plus the radius fits
+        offset = np.abs((np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1) - c) @ R)  # (Z, 3)
+        radius = np.min(half - offset, axis=1)
+        for n in np.argsort(-radius, kind="stable"):
+            if radius[n] < _MIN_CORE_RADIUS or len(balls) >= _MAX_CORE_BALLS:
+                break
+            if all(abs(z[n] - zb) + radius[n] > rb for zb, rb in balls):
+                balls.append((float(z[n]), float(radius[n])))
+    centres = np.zeros((len(balls), 3))
+    centres[:, 2] = [zb for zb, _ in balls]
+    return centres, np.array([rb for _, rb in balls], dtype=np.float64)
+
+
+def palm_core_hits(voxels: VoxelGrid, table: "HandTable", T_world_palm: np.ndarray, standoff: float) -> np.ndarray:
+    """(R,) True where a ball of ``table``'s roll core (``HandTable.core_centres``) at palm poses (R, 4, 4),
+    backed off by ``standoff`` along -out, reaches ``_HIT_DEPTH`` into an occupied cube of the grid (its exact
+    distance bound, as an inner sphere's HIT in ``SphereTable.hits``): the palm side hits there at every roll
+    about the palm's z axis, so ``free_openings`` would find no opening for any spread. False where the grid has
+    no exact distance field to ask."""
+    T = np.asarray(T_world_palm, dtype=np.float64)
+    hit = np.zeros(T.shape[0], dtype=bool)
+    field = voxels.distance
+    if field is None or field.empty or not voxels.exact or table.core_radii.size == 0 or T.shape[0] == 0:
+        return hit
+    z_axis = T[:, :3, 2]
+    base = T[:, :3, 3] - standoff * z_axis
+    centres = base[:, None, :] + table.core_centres[None, :, 2, None] * z_axis[:, None, :]  # (R, B, 3)
+    return np.any(field.upper(centres) < table.core_radii - _HIT_DEPTH, axis=1)
 
 
 _TABLES: "weakref.WeakKeyDictionary[RobotModel, dict[tuple, HandTable]]" = weakref.WeakKeyDictionary()
