@@ -86,8 +86,9 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
             r_u = rows[unsure[n_u]]
             Tg = np.stack([g[2] for g in geoms])[c_u]  # (u, 4, 4)
-            R = np.einsum("nij,njk->nik", R_palm[r_u], Tg[:, :3, :3])
-            t = np.einsum("nij,nj->ni", R_palm[r_u], Tg[:, :3, 3]) + t_palm[r_u]
+            Rp = R_palm[r_u]
+            R = Rp @ Tg[:, :3, :3]
+            t = (Rp @ Tg[:, :3, 3, None])[:, :, 0] + t_palm[r_u]
             exact = shapes.cubes(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
             V[unsure[n_u], c_u] = exact
             for c in np.unique(c_u).tolist():
