@@ -5,7 +5,7 @@ imports the module only when the robot is asked for, so importing this module do
 
     >>> from stairgrasp.adapters.registry import get_robot, list_robots
     >>> list_robots()
-    ('stair2',)
+    ('stair1', 'stair2')
     >>> get_robot("stair2").arm_joints
     ('j1', 'j2', 'j3', 'j4', 'j5', 'j6', 'j7')
 """
@@ -32,6 +32,7 @@ class UnknownRobotError(RobotRegistryError, KeyError):
 
 # name -> "module:ATTRIBUTE", sorted by name (a test enforces it)
 _ROBOTS: dict[str, str] = {
+    "stair1": "stairgrasp.adapters.stair1.robot:STAIR1",
     "stair2": "stairgrasp.adapters.stair2.robot:STAIR2",
 }
 

@@ -212,10 +212,14 @@ def test_constraints_filter_and_are_counted(arm7, lone_box) -> None:
         expand(points, lone_box, arm7, constraints=seg)
 
 
-def test_five_joint_arm_search_works(lone_box) -> None:
+@pytest.mark.parametrize("closed_form", [True, False])
+def test_five_joint_arm_search_works(lone_box, closed_form: bool) -> None:
+    """A Katana-shaped 5-joint arm, with its closed-form IK (``planar_ik``: the out directions off the arm's
+    plane counted as ``unreachable_direction``) and with damped least squares (they fail IK)."""
     arm5 = toy_arm(5)
-    r = expand(top_points(2, seed=4), lone_box, arm5, config=SearchConfig())
+    r = expand(top_points(2, seed=4), lone_box, arm5, config=SearchConfig(closed_form_ik=closed_form))
     assert r.candidates, r.funnel
+    assert (r.funnel.unreachable_direction > 0) == closed_form
     for c in r.candidates:
         q = arm5.q_full(c.q_arm, c.q_hand)
         T = arm5.fk(q, "palm")

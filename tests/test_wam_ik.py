@@ -29,7 +29,9 @@ def test_detected_on_the_wam_and_not_where_the_structure_is_missing(wam: RobotMo
     np.testing.assert_allclose(ik.shoulder, [0.0, 0.0, 1.05], atol=1e-12)  # J1/J2 axes meet at the DH base
     np.testing.assert_allclose(ik.wrist, [0.0, 0.0, 1.05 + 0.55 + 0.30], atol=1e-12)  # at q = 0, arm up
     assert ik.wrist_to_palm == pytest.approx(0.06 + 0.08)  # d7 + the flange-to-palm-surface offset
-    assert toy_arm(5).closed_form_ik is None  # 5 joints: the general solver
+    from stairgrasp.services.robot_model.planar_ik import PlanarWristIK
+
+    assert isinstance(toy_arm(5).closed_form_ik, PlanarWristIK)  # 5 joints shaped like the Katana: its solver
     text = (DATA / "toy_arm.xml").read_text().replace('<body name="palm_body" pos="0 0 0.06">',
                                                        '<body name="palm_body" pos="0.03 0 0.06">')
     off_axis = RobotModel.from_mjcf(text, toy_hand(), [f"j{i}" for i in range(1, 8)], HOME7)

@@ -149,7 +149,9 @@ class Funnel:
 
     Units counted: ``targets``, ``outside_workspace``, ``other_segment`` per grasp point; ``directions``,
     ``outside_approach_cone`` per (point, direction) -- one direction per point in naive/roll; ``standoffs``
-    (palm poses: in-cone directions x the standoff grid) and ``ik_failed`` per (point, direction, standoff);
+    (palm poses: in-cone directions x the standoff grid), ``unreachable_direction`` (an out direction the arm
+    cannot take at any joint values: a 5-joint arm's closed-form IK, whose out must lie in the arm's plane) and
+    ``ik_failed`` (the rest IK did not solve) per (point, direction, standoff);
     ``arm_configs``, ``out_of_limits``, ``arm_in_collision`` per (point, direction, standoff, roll)
     (``ik_failed`` also counts a roll whose locked-roll re-solve failed, on arms where the roll moves the
     palm); ``palm_side_collision`` (the palm or a knuckle hits the scene at the close pose: judged first),
@@ -168,6 +170,7 @@ class Funnel:
     directions: int = 0
     outside_approach_cone: int = 0
     standoffs: int = 0
+    unreachable_direction: int = 0
     ik_failed: int = 0
     arm_configs: int = 0
     out_of_limits: int = 0

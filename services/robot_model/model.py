@@ -39,6 +39,7 @@ import pinocchio as pin
 from stairgrasp.services.robot_model.chain_fk import chain_placements
 from stairgrasp.services.robot_model.hand import HandModel
 from stairgrasp.services.robot_model.errors import RobotModelError
+from stairgrasp.services.robot_model.planar_ik import PlanarWristIK
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, joint_axis
 from stairgrasp.services.robot_model.distance_field import SphereTable
 from stairgrasp.services.robot_model.self_pairs import pairs_meet
@@ -181,9 +182,11 @@ class RobotModel:
         if self.model.frames[self.palm_frame_id].parentJoint in self._hand_jids:
             raise RobotModelError("the palm site must be on the arm side of the hand joints")
 
-        # closed-form IK when the arm has a spherical shoulder and wrist (the WAM), else None (DLS in ik.py)
+        # closed-form IK when the arm has a spherical shoulder and wrist (the WAM) or is a 5-joint planar-wrist
+        # arm (the Katana), else None (DLS in ik.py)
         self.closed_form_ik = SphericalWristIK.from_model(self.ik_model, self.ik_palm_frame_id, self.arm_lower,
-                                                          self.arm_upper)
+                                                          self.arm_upper) \
+            or PlanarWristIK.from_model(self.ik_model, self.ik_palm_frame_id, self.arm_lower, self.arm_upper)
         self.palm_roll_sign = self._palm_roll_sign()
         self.T_world_base = self._base_pose()
         self.reach = self._reach_bound()

@@ -174,9 +174,9 @@ def expand(
             counts["directions"] += 1
         todo.append((k, p, directions))
     if config.mode == "full" and config.closed_form_ik and model.closed_form_ik is not None:
-        solved_all = clock.run("ik", _solve_closed_form, model, todo, home, standoffs)
+        solved_all, unreachable = clock.run("ik", _solve_closed_form, model, todo, home, standoffs)
     else:
-        solved_all = None
+        solved_all, unreachable = None, [0] * len(todo)
 
     # (k, q_arm, out, standoff, palm site or None: p_k - standoff * out)
     configs: list[tuple[int, np.ndarray, np.ndarray, float, np.ndarray | None]] = []
@@ -188,7 +188,8 @@ def expand(
             else:
                 solved = [row for s in standoffs for row in clock.run(
                     "ik", _solve_directions, model, p, float(s), directions, by_direction, home, config, rng)]
-            counts["ik_failed"] += len(directions) * len(standoffs) - len(solved)
+            counts["unreachable_direction"] += unreachable[n_todo]
+            counts["ik_failed"] += len(directions) * len(standoffs) - len(solved) - unreachable[n_todo]
             configs.extend((k, q, out, s, None) for q, _, _, out, s in solved)  # palm site: p - s out
         else:
             sols = clock.run("ik", solve_ik, model, p, None, home, config.ik)
@@ -394,14 +395,17 @@ def _roll_all(model: RobotModel, points: np.ndarray,
 
 def _solve_closed_form(model: RobotModel, todo: list[tuple[int, np.ndarray, list[tuple[float, float, np.ndarray]]]],
                        home: np.ndarray, standoffs: np.ndarray
-                       ) -> list[list[tuple[np.ndarray, float, float, np.ndarray, float]]]:
+                       ) -> tuple[list[list[tuple[np.ndarray, float, float, np.ndarray, float]]], list[int]]:
     """Per point of ``todo``: (q_arm, yaw, pitch, out, standoff) of every direction and standoff the closed-form
     IK reaches (the palm site ``standoff`` back along -out from the point), direction-major, the solution nearest
-    the seed posture ``home`` (palm targets beyond the arm's reach bound are skipped)."""
+    the seed posture ``home`` (palm targets beyond the arm's reach bound are skipped); and per point how many of
+    its (direction, standoff) targets have a direction the arm cannot take at all (a solver with ``reachable``:
+    a 5-joint arm's out must lie in its plane), which are not solved."""
     out: list[list[tuple[np.ndarray, float, float, np.ndarray, float]]] = [[] for _ in todo]
+    unreachable = [0] * len(todo)
     index = [(n, d) for n, (_, _, dirs) in enumerate(todo) for d in range(len(dirs))]  # direction-major
     if not index or standoffs.size == 0:
-        return out
+        return out, unreachable
     G = standoffs.size
     point = np.array([todo[n][1] for n, _ in index])  # (D, 3)
     outs = np.array([todo[n][2][d][2] for n, d in index])  # (D, 3)
@@ -411,15 +415,21 @@ def _solve_closed_form(model: RobotModel, todo: list[tuple[int, np.ndarray, list
     dist = np.sqrt(np.sum((P - model.p_world_first_joint) ** 2, axis=1))
     near = np.flatnonzero(np.abs(dist - model.reach) < 1e-9)
     dist[near] = [float(np.linalg.norm(P[i] - model.p_world_first_joint)) for i in near]
+    takes = getattr(model.closed_form_ik, "reachable", None)
+    if takes is not None:
+        can = takes(P, O)
+        for i in np.flatnonzero(~can):
+            unreachable[index[i // G][0]] += 1
+        dist[~can] = np.inf
     keep = np.flatnonzero(dist <= model.reach)
     if keep.size == 0:
-        return out
+        return out, unreachable
     q, ok = model.closed_form_ik.solve(P[keep], O[keep], np.tile(home, (keep.size, 1)))
     for i in np.flatnonzero(ok):
         n, d = index[keep[i] // G]
         yaw, pitch, direction = todo[n][2][d]
         out[n].append((q[i].copy(), yaw, pitch, direction, float(standoffs[keep[i] % G])))
-    return out
+    return out, unreachable
 
 
 def _solve_directions(model: RobotModel, p: np.ndarray, standoff: float,
