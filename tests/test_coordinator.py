@@ -293,3 +293,43 @@ def test_rehearsal_without_an_adapter_is_a_typed_error(no_adapter, table_cloud):
     assert e.value.code == p.ErrorCode.UNAVAILABLE and e.value.stage == "rehearse"
     assert no_adapter.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2",
                             cloud=p.PointCloud(points=table_cloud)).outcome.planned
+
+
+def _stair1_box_cloud() -> np.ndarray:
+    """A 4 x 8 x 10 cm box on a table 0.30 m up, 0.25 m in front of STAIR 1's arm (seeded points)."""
+    from test_search import box_surface
+
+    rng = np.random.default_rng(4)
+    centre = np.array([0.25, 0.0, 0.35])
+    table = np.c_[rng.uniform(0.15, 0.60, 6000), rng.uniform(-0.3, 0.3, 6000), np.full(6000, 0.30)]
+    table = table[~np.all(np.abs(table[:, :2] - centre[:2]) < 0.05, axis=1)]
+    return np.vstack((table, box_surface(rng, centre, (0.04, 0.08, 0.10)))).astype(np.float32)
+
+
+def test_stair2_and_stair1_requests_back_to_back_across_processes(procs, router):
+    """One `stairgrasp serve` (every service, STAIR 2's adapter live) behind a router: a captured STAIR 2 request,
+    then a STAIR 1 request with the client's cloud, served from STAIR 1's description (the services do not
+    branch on the robot's name), then a robot nobody serves."""
+    from stairgrasp.adapters.stair1.robot import STAIR1
+    from stairgrasp.services.robot_model import RobotModel
+
+    procs.start("serve", "--connect", router)
+    with GraspClient(connect=router) as client:
+        wait_for_services(client.caller, tuple(DEFAULT_SERVICES), timeout=120)
+        first = client.grasp(strategy="comparative", execute=False, timeout=60.0)
+        assert first.robot == "stair2" and first.outcome.planned and len(first.chosen.q) == 7 + 8
+        cloud = p.PointCloud(points=_stair1_box_cloud())
+        second = client.grasp(strategy="comparative", execute=False, timeout=120.0, robot="stair1", cloud=cloud)
+        assert second.robot == "stair1" and second.outcome.planned and "capture" not in second.stage_ms
+        assert second.trajectory.joint_names == list(STAIR1.joint_names)
+        katana = RobotModel.from_mjcf(STAIR1.mjcf_path.read_text(), STAIR1.hand, STAIR1.arm_joints, STAIR1.ready_q)
+        q = second.chosen.q
+        assert len(q) == 5 + 2 and katana.within_limits(q)
+        T = katana.fk(q, "palm")
+        np.testing.assert_allclose(T, pose_to_matrix(second.chosen.T_world_palm), atol=1e-6)
+        assert T[2, 2] < -0.9 and abs(T[2, 3] - 0.40 - second.chosen.standoff) < 0.02  # from above, at the top
+        _, grasp_at = second.trajectory.segments["approach"]  # the approach ends at the chosen configuration
+        np.testing.assert_allclose(second.trajectory.positions[grasp_at][:5], q[:5], atol=1e-6)
+        with pytest.raises(GraspError) as info:
+            client.grasp(execute=False, timeout=30.0, robot="stair3", cloud=cloud)
+        assert info.value.code == p.ErrorCode.UNKNOWN_ROBOT

@@ -35,12 +35,8 @@ TABLE_Z = 0.70
 
 
 def route_counts(funnel, n_spreads: int = 2) -> dict:
-    """The funnel's counts that do not depend on the route the checks took (``Funnel``: with a scene grid the
-    palm's roll core is asked before the arm): the ``ms_*`` times left out and the palm-side and arm
-    collisions summed per (configuration, spread)."""
-    d = {k: v for k, v in funnel.as_dict().items() if not k.startswith("ms_")}
-    d["palm_side_or_arm"] = d.pop("palm_side_collision") + n_spreads * d.pop("arm_in_collision")
-    return d
+    """``Funnel.route_counts``: the counts that do not depend on whether the checks went through a grid."""
+    return funnel.route_counts(n_spreads)
 
 
 def box_surface(rng: np.random.Generator, centre, size, density: float = 40000.0) -> np.ndarray:

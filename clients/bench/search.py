@@ -204,8 +204,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     keys = [[(c.point_index, c.spread, c.opening, c.standoff, c.q_arm.tobytes(), c.q_hand.tobytes())
              for c in r.candidates] for r in (fast, exact)]
     disagreements = len(set(keys[0]) ^ set(keys[1]))
-    exact_funnel = {k: v for k, v in exact.funnel.as_dict().items() if not k.startswith("ms_")}
-    same_funnel = modes["full"]["funnel"] == exact_funnel
+    n_spreads = len(model.hand.spread_names)  # the grid's route asks the palm's roll core before the arm
+    same_funnel = fast.funnel.route_counts(n_spreads) == exact.funnel.route_counts(n_spreads)
     modes["full/exact"] = {"ms": exact_ms, "candidates": len(exact.candidates), "disagreements": disagreements,
                            "same_order": keys[0] == keys[1], "same_funnel": same_funnel}
     lines.append(f"full/exact (coal for every check): {exact_ms:7.1f} ms (once)  candidates {len(exact.candidates)}"

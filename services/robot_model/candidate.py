@@ -186,3 +186,11 @@ class Funnel:
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def route_counts(self, n_spreads: int) -> dict[str, float]:
+        """The counts that do not depend on the route the checks took (with or without a scene grid): the
+        ``ms_*`` times left out, ``arm_in_collision`` and ``palm_side_collision`` as one count per
+        (configuration, spread), ``palm_side_or_arm``."""
+        d = {k: v for k, v in self.as_dict().items() if not k.startswith("ms_")}
+        d["palm_side_or_arm"] = d.pop("palm_side_collision") + n_spreads * d.pop("arm_in_collision")
+        return d
