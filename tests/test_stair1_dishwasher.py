@@ -1,0 +1,114 @@
+"""STAIR 1's dishwasher rack in MuJoCo: plates stand in their slots, the physics is honest, and a scripted top
+pick of a plate (the closed-form IK, the arm's position servos, the gripper's force-limited plate motor) lifts it
+out of the rack and holds it."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from stairgrasp.adapters.stair1.dishwasher import (
+    DishwasherError,
+    PlateSpec,
+    Rack,
+    build_dishwasher,
+    random_plates,
+    settle,
+)
+from stairgrasp.adapters.stair1.robot import PLATE, STAIR1
+from stairgrasp.services.robot_model import RobotModel
+
+HOME = np.zeros(5)
+
+
+@pytest.fixture(scope="module")
+def katana() -> RobotModel:
+    return RobotModel.from_mjcf(STAIR1.mjcf_path.read_text(), STAIR1.hand, STAIR1.arm_joints, STAIR1.ready_q)
+
+
+def test_plates_stand_in_their_slots_and_the_physics_is_honest() -> None:
+    rack = Rack()
+    plates = random_plates(np.random.default_rng(0), rack, 3)
+    assert len({p.y for p in plates}) == 3 and all(p.y in rack.slots() for p in plates)
+    assert all(0.36 <= p.mass <= 0.70 for p in plates)
+    world = build_dishwasher(plates, rack)
+    m = world.model
+    assert np.all(m.pair_friction[:, 0] <= 1.0) and np.all(m.geom_friction[:, 0] <= 1.0)
+    assert m.opt.gravity[2] == pytest.approx(-9.81)
+    for p in plates:
+        body = m.body(f"obj_{p.name}")
+        assert m.body_mass[body.id] == pytest.approx(p.mass, rel=1e-6)
+    settle(world, 1.0, HOME)
+    for p in plates:
+        T = world.plate_pose(p.name)
+        assert abs(T[1, 1]) > 0.95  # still standing: the disc's axis across the slot
+        assert abs(T[1, 3] - p.y) < rack.row_pitch / 2 and T[2, 3] - p.diameter / 2 - rack.floor_z < 0.01
+    with pytest.raises(DishwasherError):
+        random_plates(np.random.default_rng(0), rack, 20)
+    with pytest.raises(DishwasherError):
+        build_dishwasher((PlateSpec("p", 0.0, 0.02, 0.24, 0.02),), rack)  # off the rack
+
+
+def _top_grasp(katana: RobotModel, palm: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """The arm configuration with the palm at ``palm`` (3,), out straight down and the plates closing along
+    world y (across a plate standing in its slot)."""
+    down = np.array([[0.0, 0.0, -1.0]])
+    q, ok = katana.closed_form_ik.solve(palm[None], down, seed[None])
+    assert ok[0]
+    q = q[0]
+    x = katana.fk_arm(q)[:3, 0]
+    q[4] += katana.palm_roll_sign * np.arctan2(-x[0], x[1])  # turn palm x onto +y about out (-z)
+    q[4] = np.arctan2(np.sin(q[4]), np.cos(q[4]))
+    T = katana.fk_arm(q)
+    assert abs(T[1, 0]) > 1 - 1e-9 and np.allclose(T[:3, 3], palm, atol=1e-9)
+    return q
+
+
+def test_a_scripted_plate_pick_from_the_rack_is_held(katana) -> None:
+    rack = Rack()
+    plates = random_plates(np.random.default_rng(0), rack, 3)
+    world = build_dishwasher(plates, rack)
+    m, d = world.model, world.data
+    settle(world, 1.0, HOME)
+    target, others = plates[0], plates[1:]
+    start = {p.name: world.plate_pose(p.name)[:3, 3].copy() for p in plates}
+    # the palm face 1.5 cm above the rim: the 4 cm plates take 2.5 cm of it between them
+    grasp = start[target.name] + np.array([0.0, 0.0, target.diameter / 2 + 0.015])
+    arm = [m.actuator(f"j{k}").id for k in range(1, 6)]
+
+    def move(q_from: np.ndarray, q_to: np.ndarray, seconds: float) -> None:
+        n = int(round(seconds / m.opt.timestep))
+        for i in range(n):
+            s = min(1.0, (i + 1) / (0.8 * n))
+            d.ctrl[arm] = q_from + (q_to - q_from) * (3 * s * s - 2 * s ** 3)
+            mujoco.mj_step(m, d)
+
+    def line(q: np.ndarray, z_from: float, z_to: float, steps: int) -> np.ndarray:
+        for z in np.linspace(z_from, z_to, steps + 1)[1:]:
+            q_next = _top_grasp(katana, grasp + [0.0, 0.0, z], q)
+            move(q, q_next, 0.15)
+            q = q_next
+        return q
+
+    q_pre = _top_grasp(katana, grasp + [0.0, 0.0, 0.10], np.array(STAIR1.ready_q))
+    move(HOME, q_pre, 2.0)
+    q = line(q_pre, 0.10, 0.0, 8)  # straight down, the gripper open
+    move(q, q, 0.3)
+    assert np.linalg.norm(d.site("palm").xpos - grasp) < 0.005
+    d.ctrl[m.actuator("plate_motor").id] = PLATE.travel  # close: the servo stops at 20 N a plate
+    for _ in range(400):
+        mujoco.mj_step(m, d)
+    closed = d.qpos[[m.jnt_qposadr[m.joint(n).id] for n in ("finger_left", "finger_right")]]
+    gap = PLATE.max_gap - closed.sum()
+    assert gap == pytest.approx(target.thickness, abs=0.004)  # stopped on the plate, not closed through it
+    z0 = world.plate_pose(target.name)[2, 3]
+    q = line(q, 0.0, 0.15, 10)  # lift 15 cm
+    for _ in range(1000):  # hold 2 s
+        mujoco.mj_step(m, d)
+    T = world.plate_pose(target.name)
+    assert T[2, 3] - z0 > 0.13  # lifted with the hand
+    lowest = T[2, 3] - target.diameter / 2
+    assert lowest > rack.floor_z + rack.tine_height + 0.02  # out of the rack, above the tines
+    for p in others:  # the neighbours stay in their slots
+        assert np.linalg.norm(world.plate_pose(p.name)[:3, 3] - start[p.name]) < 0.02
