@@ -21,12 +21,19 @@ DEFAULT_SCENE = "table_box"
 
 
 def wait_for_services(caller: Caller, names: tuple[str, ...], timeout: float = 30.0) -> None:
+    """Wait until every service of ``names`` has a live instance (``adapter:ROBOT``: the adapter serving that
+    robot)."""
+    def up(name: str) -> bool:
+        service, _, instance = name.partition(":")
+        live = caller.instances(service)
+        return instance in live if instance else bool(live)
+
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if all(caller.instances(n) for n in names):
+        if all(up(n) for n in names):
             return
         time.sleep(0.05)
-    missing = [n for n in names if not caller.instances(n)]
+    missing = [n for n in names if not up(n)]
     raise RuntimeError(f"services did not come up: {missing}")
 
 

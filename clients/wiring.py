@@ -55,6 +55,9 @@ SERVICES: dict[str, ServiceEntry] = {
                      "depth frame or cloud -> support plane, segments, scored grasp points"),
         ServiceEntry("adapter", "stairgrasp.adapters.stair2.service",
                      "the simulated STAIR 2 (MuJoCo WAM + BarrettHand, ToF camera): capture, execute, ..."),
+        ServiceEntry("adapter:stair2", "stairgrasp.adapters.stair2.service", "the same as adapter"),
+        ServiceEntry("adapter:stair1", "stairgrasp.adapters.stair1.service",
+                     "the simulated STAIR 1 at the dishwasher (MuJoCo Katana-like arm + parallel gripper)"),
         ServiceEntry("search", "stairgrasp.services.search.service",
                      "grasp points or seed 002 proposals -> feasible arm + hand candidates and the funnel"),
         ServiceEntry("selection", "stairgrasp.services.selection.service",
@@ -65,8 +68,8 @@ SERVICES: dict[str, ServiceEntry] = {
                      "the whole request: capture, perceive, search, score, plan, execute"),
     )
 }
-# what `stairgrasp serve` with no names starts
-DEFAULT_SERVICES: tuple[str, ...] = tuple(n for n in SERVICES if n != "echo")
+# what `stairgrasp serve` with no names starts (``adapter`` is STAIR 2's; ``adapter:ROBOT`` names one robot's)
+DEFAULT_SERVICES: tuple[str, ...] = tuple(n for n in SERVICES if n != "echo" and ":" not in n)
 
 
 def get_service(name: str) -> ServiceEntry:

@@ -112,3 +112,41 @@ def test_a_scripted_plate_pick_from_the_rack_is_held(katana) -> None:
     assert lowest > rack.floor_z + rack.tine_height + 0.02  # out of the rack, above the tines
     for p in others:  # the neighbours stay in their slots
         assert np.linalg.norm(world.plate_pose(p.name)[:3, 3] - start[p.name]) < 0.02
+
+
+def test_the_simulated_stair1_adapter_serves_its_verbs() -> None:
+    """``adapter:stair1`` in process: a frame that sees the plates, its state, a reset by seed, typed errors."""
+    from stairgrasp import protocol as p
+    from stairgrasp.adapters.stair1.service import DishwasherAdapter, DishwasherAdapterConfig
+
+    class Ctx:
+        class log:
+            @staticmethod
+            def depth(*a, **k) -> None:
+                pass
+
+    adapter = DishwasherAdapter(DishwasherAdapterConfig(seed=2))
+    cap = adapter.capture(p.CaptureRequest(), Ctx())
+    assert cap.state.joint_names == list(STAIR1.joint_names) and np.allclose(cap.state.q, 0.0)
+    assert (cap.frame.intrinsics.width, cap.frame.intrinsics.height) == (176, 144)
+    points = adapter.world.capture().points_world()
+    for plate in adapter.world.plates:  # every plate's rim is in view
+        centre = adapter.world.world.plate_pose(plate.name)[:3, 3]
+        near_top = np.linalg.norm(points - (centre + [0.0, 0.0, plate.diameter / 2]), axis=1) < 0.03
+        assert near_top.sum() >= 5, plate
+    before = [pl.x for pl in adapter.world.plates]
+    assert adapter.reset(p.ResetRequest(scene="dishwasher", seed=3), Ctx()).ok
+    assert [pl.x for pl in adapter.world.plates] != before
+    with pytest.raises(p.ProtocolError) as e:
+        adapter.reset(p.ResetRequest(scene="table_box", seed=0), Ctx())
+    assert e.value.code == p.ErrorCode.BAD_REQUEST
+    bad = p.Trajectory(joint_names=["j1", "j2"], positions=np.zeros((2, 2)), times=np.array([0.0, 1.0]))
+    with pytest.raises(p.ProtocolError) as e:
+        adapter.execute(p.ExecuteRequest(trajectory=bad, approach_at=0, close_at=1, spread="power", opening=0.0),
+                        Ctx())
+    assert e.value.code == p.ErrorCode.BAD_REQUEST and e.value.stage == "execute"
+    far = p.Trajectory(joint_names=list(STAIR1.joint_names), positions=np.full((2, 7), 0.5),
+                       times=np.array([0.0, 1.0]))
+    with pytest.raises(p.ProtocolError, match="start"):
+        adapter.execute(p.ExecuteRequest(trajectory=far, approach_at=0, close_at=1, spread="power", opening=0.0),
+                        Ctx())

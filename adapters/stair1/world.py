@@ -1,0 +1,197 @@
+"""The simulated STAIR 1 at the dishwasher: the rack world (``dishwasher.py``), its time-of-flight camera, the
+robot's state, and the execution of a planned grasp (a trial).
+
+The camera (the SwissRanger-like sensor of ``adapters.stair2.camera``) is mounted on the robot 0.10 m behind,
+0.15 m to the left of and 0.75 m above the arm's shoulder, looking down at the middle of the rack's near half
+(chosen: from above, plates standing side by side do not hide each other's rims, as they do seen from behind
+or from the side; the folded arm stands beside the rays).
+
+A trial (``execute``) follows the planner's waypoints and solves no IK (the grasp contract,
+docs/architecture.md): the arm's position servos track the trajectory to the pre-grasp, then the approach
+waypoints as a guarded move (it stops at the first contact of the gripper's body with anything but the
+robot), the plate motor closes until the plates stop on the object (20 N a plate), the lift waypoints are
+followed with the gripper closed, the object is held 2 s and the arm is shaken (joint 1 +-0.15 rad at 1 Hz
+for 2 s). ``lifted``: after the hold, the object the plates touch rose at least 10 cm and its lowest point is
+above the tines; ``held``: the same after the shake.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from stairgrasp.adapters.stair2.camera import DepthFrame, ToFCamera, ToFConfig, camera_pose_looking_at
+
+from .dishwasher import Dishwasher, Rack, build_dishwasher, random_plates, settle
+from .robot import PLATE, STAIR1
+
+__all__ = ["DishwasherWorld", "ExecutionResult", "WorldError"]
+
+CAMERA_OFFSET = np.array([-0.10, 0.15, 0.75])  # [m] from the shoulder (body `base`)
+LIFT_MIN = 0.10  # [m] the object must rise this far to count as lifted
+HOLD_S, SHAKE_S, SHAKE_AMPLITUDE, SHAKE_HZ = 2.0, 2.0, 0.15, 1.0
+CLOSE_S = 0.8  # [s] the plate motor's time to close
+
+
+class WorldError(ValueError):
+    """A trajectory or request the world cannot run."""
+
+
+@dataclass(frozen=True)
+class ExecutionResult:
+    """How a trial went: ``failure`` names the stage that failed ("" when held)."""
+
+    executed: bool
+    lifted: bool
+    held: bool
+    failure: str
+    message: str
+
+
+class DishwasherWorld:
+    """STAIR 1 in front of the dishwasher's lower rack with ``n_plates`` plates (seeded), camera included."""
+
+    def __init__(self, seed: int = 0, n_plates: int = 3, rack: Rack = Rack(),
+                 camera: ToFConfig = ToFConfig()) -> None:
+        self.rack, self.n_plates, self.camera_config = rack, n_plates, camera
+        self.entry = STAIR1
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        """A new rack: plates placed from ``seed``, settled with the arm at home; the camera's noise seeded too."""
+        self.seed = int(seed)
+        rng = np.random.default_rng(self.seed)
+        self.plates = random_plates(rng, self.rack, self.n_plates)
+        self.world: Dishwasher = build_dishwasher(self.plates, self.rack)
+        m = self.model
+        self.arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in STAIR1.arm_joints])
+        self.hand_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in STAIR1.hand.joint_names])
+        self.arm_act = np.array([m.actuator(j).id for j in STAIR1.arm_joints])
+        self.plate_act = m.actuator("plate_motor").id
+        self.gripper_body = m.geom("gripper_body_geom").id
+        self.pads = np.array([m.geom(g).id for g in ("plate_left_geom", "plate_right_geom")])
+        robot_bodies = {m.body(b).id for b in ("pedestal",)} | set(
+            int(b) for b in range(m.nbody) if self._under(b, m.body("pedestal").id))
+        self.robot_geoms = np.isin(m.geom_bodyid, sorted(robot_bodies))
+        self.object_bodies = np.array([m.body(f"obj_{p.name}").id for p in self.plates])
+        settle(self.world, 1.0, np.asarray(STAIR1.home_q))
+        base = self.data.xpos[m.body("base").id].copy()
+        target = np.array([self.rack.near_x + 0.15, 0.0, self.rack.floor_z])
+        T = camera_pose_looking_at(base + CAMERA_OFFSET, target)
+        self.camera = ToFCamera(m, T, self.camera_config, self.robot_geoms, np.random.default_rng(self.seed + 1))
+
+    def _under(self, body: int, root: int) -> bool:
+        m = self.model
+        while body > 0:
+            if body == root:
+                return True
+            body = int(m.body_parentid[body])
+        return False
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.world.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.world.data
+
+    def state(self) -> np.ndarray:
+        """(7,) the arm's then the gripper's joint values [rad, m]."""
+        return np.r_[self.data.qpos[self.arm_qadr], self.data.qpos[self.hand_qadr]].astype(np.float64)
+
+    def capture(self) -> DepthFrame:
+        mujoco.mj_forward(self.model, self.data)
+        return self.camera.capture(self.data)
+
+    def object_lowest_z(self) -> np.ndarray:
+        """(P,) the lowest point of each plate [m] (a disc standing or tilted: centre z less its reach down)."""
+        out = []
+        for p, b in zip(self.plates, self.object_bodies):
+            R = self.data.xmat[b].reshape(3, 3)
+            axis = R[:, 1]  # the disc's axis (the cylinder was turned onto y)
+            reach = p.diameter / 2 * math.sqrt(max(0.0, 1.0 - axis[2] ** 2)) + p.thickness / 2 * abs(axis[2])
+            out.append(self.data.xpos[b][2] - reach)
+        return np.array(out)
+
+    # ------------------------------------------------------------------------------------------- a trial
+    def _touching(self, geom: int) -> set[int]:
+        """Bodies (not the robot's) in contact with ``geom`` now."""
+        d, m = self.data, self.model
+        out = set()
+        for c in d.contact[: d.ncon]:
+            for a, b in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if a == geom and not self.robot_geoms[b]:
+                    out.add(int(m.geom_bodyid[b]))
+        return out
+
+    def _drive(self, q: np.ndarray, t: np.ndarray, grip: float, guard: bool = False) -> bool:
+        """Track waypoints q (N, 5) at times t (N,) [s] with the plate motor at ``grip`` [m]; with ``guard``,
+        stop (hold where the arm is) at the gripper body's first contact. Returns whether it stopped early."""
+        m, d = self.model, self.data
+        dt = m.opt.timestep
+        d.ctrl[self.plate_act] = grip
+        for k in range(1, len(q)):
+            n = max(1, int(round((t[k] - t[k - 1]) / dt)))
+            for i in range(n):
+                d.ctrl[self.arm_act] = q[k - 1] + (q[k] - q[k - 1]) * ((i + 1) / n)
+                mujoco.mj_step(m, d)
+                if guard and self._touching(self.gripper_body):
+                    d.ctrl[self.arm_act] = d.qpos[self.arm_qadr]
+                    return True
+        return False
+
+    def _wait(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / self.model.opt.timestep))):
+            mujoco.mj_step(self.model, self.data)
+
+    def execute(self, q: np.ndarray, times: np.ndarray, approach_at: int, close_at: int) -> ExecutionResult:
+        """Run a trial along the planner's waypoints q (N, 5 or 7: the arm's first) at ``times`` (N,) [s]."""
+        q = np.asarray(q, dtype=np.float64)
+        times = np.asarray(times, dtype=np.float64)
+        if q.ndim != 2 or q.shape[1] < 5 or q.shape[0] != times.shape[0] or q.shape[0] < 2:
+            raise WorldError(f"waypoints must be (N >= 2, >= 5) with N times, got {q.shape} and {times.shape}")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(times)) and np.all(np.diff(times) > 0)):
+            raise WorldError("waypoints must be finite and their times strictly increasing")
+        if not 0 <= approach_at <= close_at < q.shape[0]:
+            raise WorldError("approach_at and close_at must be waypoint indices with approach_at <= close_at")
+        arm = q[:, :5]
+        if np.abs(self.data.qpos[self.arm_qadr] - arm[0]).max() > 0.05:
+            raise WorldError("the trajectory does not start at the robot's state")
+        grip = float(np.clip(q[close_at, 5], 0.0, PLATE.travel)) if q.shape[1] > 5 else 0.0
+        start = self.data.xpos[self.object_bodies, 2].copy()
+        self._drive(arm[: approach_at + 1], times[: approach_at + 1], grip)
+        stopped = self._drive(arm[approach_at: close_at + 1], times[approach_at: close_at + 1], grip, guard=True)
+        self._wait(0.2)
+        self.data.ctrl[self.plate_act] = PLATE.travel
+        self._wait(CLOSE_S)
+        held_by = set().union(*(self._touching(int(g)) for g in self.pads))
+        objects = [k for k, b in enumerate(self.object_bodies) if int(b) in held_by]
+        if not objects:
+            return ExecutionResult(True, False, False, "close", "the plates closed on nothing"
+                                   + (" (the approach stopped at a contact)" if stopped else ""))
+        if close_at + 1 < q.shape[0]:
+            self._drive(arm[close_at:], times[close_at:], PLATE.travel)
+        self._wait(HOLD_S)
+        lifted = self._up(objects, start)
+        if not lifted:
+            return ExecutionResult(True, False, False, "lift", "the object did not come up with the gripper")
+        q_hold = self.data.ctrl[self.arm_act].copy()
+        dt = self.model.opt.timestep
+        for i in range(int(round(SHAKE_S / dt))):
+            self.data.ctrl[self.arm_act[0]] = q_hold[0] + SHAKE_AMPLITUDE * math.sin(2 * math.pi * SHAKE_HZ * i * dt)
+            mujoco.mj_step(self.model, self.data)
+        self.data.ctrl[self.arm_act] = q_hold
+        self._wait(0.5)
+        held = self._up(objects, start)
+        return ExecutionResult(True, True, held, "" if held else "shake",
+                               "held" if held else "dropped in the shake")
+
+    def _up(self, objects: list[int], start: np.ndarray) -> bool:
+        z = self.data.xpos[self.object_bodies, 2]
+        low = self.object_lowest_z()
+        top = self.rack.floor_z + self.rack.tine_height
+        return any(z[k] - start[k] >= LIFT_MIN and low[k] > top for k in objects)
