@@ -333,3 +333,25 @@ def test_stair2_and_stair1_requests_back_to_back_across_processes(procs, router)
         with pytest.raises(GraspError) as info:
             client.grasp(execute=False, timeout=30.0, robot="stair3", cloud=cloud)
         assert info.value.code == p.ErrorCode.UNKNOWN_ROBOT
+
+
+def test_both_adapters_live_a_captured_stair1_request_is_executed(procs, router):
+    """`stairgrasp serve` (STAIR 2's adapter and every service) and `stairgrasp serve adapter:stair1` in two
+    processes behind a router: a request naming STAIR 1 is captured from its camera, planned from its
+    description and executed as a trial on its simulated arm; STAIR 2's adapter keeps serving STAIR 2."""
+    procs.start("serve", "--connect", router)
+    procs.start("serve", "adapter:stair1", "--connect", router)
+    workspace = p.Box(lo=(0.10, -0.30, 0.10), hi=(0.70, 0.30, 0.60))  # the rack, not the floor
+    with GraspClient(connect=router) as client:
+        wait_for_services(client.caller, tuple(DEFAULT_SERVICES) + ("adapter:stair1",), timeout=120)
+        assert sorted(client.caller.instances("adapter")) == ["stair1", "stair2"]
+        client.caller.call("adapter", "reset", p.ResetRequest(scene="dishwasher", seed=0), timeout=30,
+                           instance="stair1")
+        result = client.grasp(strategy="comparative", execute=True, timeout=120.0, robot="stair1", seed=0,
+                              workspace=workspace)
+        assert result.robot == "stair1" and result.outcome.planned and result.outcome.executed
+        assert {"capture", "perceive", "search", "score", "plan", "execute"} <= set(result.stage_ms)
+        assert result.trajectory.joint_names == ["j1", "j2", "j3", "j4", "j5", "finger_left", "finger_right"]
+        assert result.message  # the trial says how it went
+        again = client.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2")
+        assert again.robot == "stair2" and again.outcome.planned
