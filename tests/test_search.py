@@ -668,3 +668,18 @@ def test_the_palms_roll_core_lies_in_the_palm_at_every_roll_and_its_hits_are_coa
                                      wam.hand.opening_steps, table, standoff, lambda rows: np.zeros((rows.size, 2),
                                                                                                    np.int64))
         assert np.all(start == -2) and np.all(found == -1)
+
+
+def test_standoff_gaps_shrink_for_fingers_shorter_than_the_barretthands() -> None:
+    """``candidate.standoff_grid``: the gaps as given for fingers reaching 10 cm or more (the BarrettHand's
+    11.5 cm: STAIR 2's search unchanged), in proportion below (STAIR 1's 4 cm plates)."""
+    from stairgrasp.adapters.stair1.robot import PARALLEL_GRIPPER
+    from stairgrasp.adapters.stair2.robot import BARRETT_HAND
+    from stairgrasp.services.robot_model.candidate import STANDOFF_GAPS, standoff_grid
+
+    np.testing.assert_array_equal(SearchConfig().standoffs(0.024, BARRETT_HAND.max_fingertip_extension),
+                                  0.024 + np.array(STANDOFF_GAPS))
+    np.testing.assert_array_equal(standoff_grid(0.02, STANDOFF_GAPS, None), 0.02 + np.array(STANDOFF_GAPS))
+    np.testing.assert_allclose(SearchConfig().standoffs(0.0, PARALLEL_GRIPPER.max_fingertip_extension),
+                               [0.0, 0.006, 0.010, 0.014], atol=1e-15)
+    np.testing.assert_allclose(standoff_grid(-0.01, (0.0, 0.02), 0.05), [0.0, 0.01], atol=1e-15)

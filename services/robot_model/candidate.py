@@ -33,11 +33,22 @@ CONTACT_MARGIN = 0.01
 STANDOFF_GAPS = (0.0, 0.015, 0.025, 0.035)
 
 
-def standoff_grid(front_extent: float, gaps: tuple[float, ...] = STANDOFF_GAPS) -> np.ndarray:
+# the finger reach the gaps are made for: the BarrettHand's fingers (seed 001: "about 10 cm")
+GAP_REFERENCE_REACH = 0.10
+
+
+def standoff_grid(front_extent: float, gaps: tuple[float, ...] = STANDOFF_GAPS,
+                  finger_reach: float | None = None) -> np.ndarray:
     """The searched standoffs [m] (G,): palm site to surface along out, for a hand whose palm side reaches
     ``front_extent`` [m] in front of the palm site (``RobotModel.hand_front_extent``, clipped at 0), one per
-    gap between the palm side and the surface."""
-    return max(0.0, float(front_extent)) + np.asarray(gaps, dtype=np.float64)
+    gap between the palm side and the surface. For a hand whose fingertips reach less than
+    ``GAP_REFERENCE_REACH`` out of the palm (``finger_reach`` [m], the most over its openings), the gaps shrink
+    in proportion, so its fingers still reach past the surface by the same share of their length (STAIR 1's
+    4 cm plates: 0, 6, 10, 14 mm); the BarrettHand's are the gaps as given."""
+    g = np.asarray(gaps, dtype=np.float64)
+    if finger_reach is not None and 0.0 < finger_reach < GAP_REFERENCE_REACH:
+        g = g * (float(finger_reach) / GAP_REFERENCE_REACH)
+    return max(0.0, float(front_extent)) + g
 
 
 @dataclass(frozen=True)

@@ -113,9 +113,10 @@ class SearchConfig:
         if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps < 0):
             raise SearchError(f"standoff_gaps must be one or more finite gaps >= 0 m, got {self.standoff_gaps}")
 
-    def standoffs(self, front_extent: float) -> np.ndarray:
-        """(G,) the searched standoffs [m]: palm site to surface along out (``candidate.standoff_grid``)."""
-        return standoff_grid(front_extent, tuple(self.standoff_gaps))
+    def standoffs(self, front_extent: float, finger_reach: float | None = None) -> np.ndarray:
+        """(G,) the searched standoffs [m]: palm site to surface along out (``candidate.standoff_grid``: the gaps
+        scaled down for fingers reaching less than 10 cm, ``finger_reach`` [m])."""
+        return standoff_grid(front_extent, tuple(self.standoff_gaps), finger_reach)
 
     @property
     def yaws(self) -> np.ndarray:

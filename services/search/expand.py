@@ -131,7 +131,8 @@ def expand(
     arm_rolled_ids = [i for i in model.arm_geom_ids if i in arm_rolled]
     p_base = model.T_world_base[:3, 3]
     standoff = config.contact_margin  # the hand checks' back-off at the close pose [m]
-    standoffs = config.standoffs(model.hand_front_extent())  # (G,) palm site to the grasp point [m]
+    # (G,) palm site to the grasp point [m]
+    standoffs = config.standoffs(model.hand_front_extent(), model.hand.max_fingertip_extension)
     home = np.asarray(model.home_q_arm)
     # the scene's grids and distance field (``_voxel_grids``; scipy's transform releases the GIL) built on a
     # kernel thread while the IK and the rolls run here; a small search never asks for them

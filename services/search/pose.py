@@ -52,7 +52,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     hand = model.hand
     table = HandTable.of(model, hand.spread_names, hand.opening_steps)
     standoff = config.contact_margin
-    standoffs = config.standoffs(model.hand_front_extent())
+    standoffs = config.standoffs(model.hand_front_extent(), model.hand.max_fingertip_extension)
     obj = np.zeros((0, 3)) if object_points is None else np.asarray(object_points, np.float64).reshape(-1, 3)
     if len(obj) > config.max_object_points:
         obj = obj[::int(np.ceil(len(obj) / config.max_object_points))]
