@@ -299,3 +299,24 @@ def test_the_command_line_routes_suite_options() -> None:
     out = cli("single", "--frames", "2")
     assert out.returncode == 2 and "--frames is an option of perceive, not of single" in out.stderr
     assert "--tries" in cli("--help").stdout
+
+
+def test_dishwasher_end_to_end(tmp_path: Path) -> None:
+    """`bench dishwasher --robot stair1`: STAIR 1's adapter and every service in process, each trial a new rack;
+    seed 000 Table 6.3's layout, its numbers beside, ``per_class``; other robots are refused."""
+    options = BenchOptions(suite="dishwasher", robot="stair1", trials=2, seed=0, json=str(tmp_path / "dw.json"),
+                           out_dir=str(tmp_path / "dw"))
+    result = run_suite(options)
+    written = json.loads((tmp_path / "dw.json").read_text())
+    for key in DESIGN_KEYS + ("per_class",):
+        assert key in written, key
+    assert written["robot"] == "stair1" and written["trials"] == 2
+    assert set(written["per_class"]) == {"plate"} and written["per_class"]["plate"]["trials"] == 2
+    assert [r["rack_seed"] for r in written["records"]] == [trial_seed(0, "dishwasher", i)[1] for i in range(2)]
+    assert all(r["failure"] is None or r["failure"].split(":")[0] in ("execute", "search", "plan", "perceive")
+               for r in written["records"])
+    md = result["markdown"]
+    assert md.startswith("## dishwasher") and "| bowl | not built |" in md and "| 85% |" in md
+    assert Path(result["files"]["plot"]).stat().st_size > 1000
+    with pytest.raises(ValueError, match="stair1"):
+        run_suite(BenchOptions(suite="dishwasher", robot="stair2", trials=1))

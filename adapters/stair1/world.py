@@ -171,14 +171,15 @@ class DishwasherWorld:
         held_by = set().union(*(self._touching(int(g)) for g in self.pads))
         objects = [k for k, b in enumerate(self.object_bodies) if int(b) in held_by]
         if not objects:
-            return ExecutionResult(True, False, False, "close", "the plates closed on nothing"
+            return ExecutionResult(True, False, False, "close", "failed at close: the plates closed on nothing"
                                    + (" (the approach stopped at a contact)" if stopped else ""))
         if close_at + 1 < q.shape[0]:
             self._drive(arm[close_at:], times[close_at:], PLATE.travel)
         self._wait(HOLD_S)
         lifted = self._up(objects, start)
         if not lifted:
-            return ExecutionResult(True, False, False, "lift", "the object did not come up with the gripper")
+            return ExecutionResult(True, False, False, "lift", "failed at lift: the object did not come up with the "
+                                   "gripper")
         q_hold = self.data.ctrl[self.arm_act].copy()
         dt = self.model.opt.timestep
         for i in range(int(round(SHAKE_S / dt))):
@@ -188,7 +189,7 @@ class DishwasherWorld:
         self._wait(0.5)
         held = self._up(objects, start)
         return ExecutionResult(True, True, held, "" if held else "shake",
-                               "held" if held else "dropped in the shake")
+                               "held" if held else "failed at shake: dropped in the shake")
 
     def _up(self, objects: list[int], start: np.ndarray) -> bool:
         z = self.data.xpos[self.object_bodies, 2]

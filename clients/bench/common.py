@@ -30,6 +30,7 @@ SUITES: dict[str, str] = {
     "selection-cv": "stairgrasp.clients.bench.selection_cv",
     "strategies": "stairgrasp.clients.bench.strategies",
     "orthogonal": "stairgrasp.clients.bench.orthogonal",
+    "dishwasher": "stairgrasp.clients.bench.dishwasher",
     # micro-benchmarks: one part of the system at a time, numbers only
     "roundtrip": "stairgrasp.clients.bench.roundtrip",
     "perceive": "stairgrasp.clients.bench.perceive",
