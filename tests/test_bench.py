@@ -311,12 +311,13 @@ def test_dishwasher_end_to_end(tmp_path: Path) -> None:
     for key in DESIGN_KEYS + ("per_class",):
         assert key in written, key
     assert written["robot"] == "stair1" and written["trials"] == 2
-    assert set(written["per_class"]) == {"plate"} and written["per_class"]["plate"]["trials"] == 2
+    assert set(written["per_class"]) == {"plate", "bowl"}  # trial i asks for class i mod 3
+    assert [r["object"] for r in written["records"]] == ["plate0", "bowl0"]
     assert [r["rack_seed"] for r in written["records"]] == [trial_seed(0, "dishwasher", i)[1] for i in range(2)]
     assert all(r["failure"] is None or r["failure"].split(":")[0] in ("execute", "search", "plan", "perceive")
                for r in written["records"])
     md = result["markdown"]
-    assert md.startswith("## dishwasher") and "| bowl | not built |" in md and "| 85% |" in md
+    assert md.startswith("## dishwasher") and "| mug | 0 |" in md and "| 85% |" in md and "| 75% |" in md
     assert Path(result["files"]["plot"]).stat().st_size > 1000
     with pytest.raises(ValueError, match="stair1"):
         run_suite(BenchOptions(suite="dishwasher", robot="stair2", trials=1))

@@ -150,3 +150,36 @@ def test_the_simulated_stair1_adapter_serves_its_verbs() -> None:
     with pytest.raises(p.ProtocolError, match="start"):
         adapter.execute(p.ExecuteRequest(trajectory=far, approach_at=0, close_at=1, spread="power", opening=0.0),
                         Ctx())
+
+
+def test_bowls_and_mugs_are_convex_pieces_that_stand_on_the_tine_free_side() -> None:
+    """A bowl and a mug from every seed fit the rack's tine-free side; each is a foot, 16 staves (and a mug's
+    three handle capsules): convex pieces, not one hull (the inside stays open: a ray down the middle meets
+    the foot, not a lid); they stand still; their masses are a kitchen's (0.3-0.6 kg)."""
+    from stairgrasp.adapters.stair1.dishwasher import random_rack
+
+    rack = Rack()
+    for seed in range(50):
+        plates, vessels = random_rack(np.random.default_rng(seed), rack)
+        assert [v.kind for v in vessels] == ["bowl", "mug"]
+        for v in vessels:
+            hx, hy = v.extent()
+            assert v.y + hy <= rack.tines_from_y - rack.tine_radius and v.y - hy >= -rack.size[1] / 2
+    plates, vessels = random_rack(np.random.default_rng(0), rack)
+    world = build_dishwasher(plates, rack, vessels=vessels)
+    m, d = world.model, world.data
+    start = {v.name: d.xpos[m.body(f"obj_{v.name}").id].copy() for v in vessels}
+    settle(world, 1.0, HOME)
+    for v in vessels:
+        b = m.body(f"obj_{v.name}").id
+        geoms = np.flatnonzero(m.geom_bodyid == b)
+        kinds = [mujoco.mjtGeom(int(t)) for t in m.geom_type[geoms]]
+        assert len(geoms) == 1 + 16 + (3 if v.kind == "mug" else 0)
+        assert mujoco.mjtGeom.mjGEOM_MESH not in kinds
+        assert 0.3 <= m.body_subtreemass[b] <= 0.6 and m.body_subtreemass[b] == pytest.approx(v.mass, rel=0.15)
+        assert np.linalg.norm(d.xpos[b] - start[v.name]) < 0.005 and d.xmat[b][8] > 0.999  # upright, still
+        # straight down the middle: the first thing met is the foot, 5 mm above the rack's floor
+        geomid = np.zeros(1, np.int32)
+        top = d.xpos[b] + [0.0, 0.0, v.height + 0.05]
+        dist = mujoco.mj_ray(m, d, top, np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)
+        assert geomid[0] == geoms[0] and top[2] - dist == pytest.approx(d.xpos[b][2] + v.wall, abs=1e-3)

@@ -81,7 +81,8 @@ class DishwasherAdapter:
                                   f"adapter has {list(SCENES)}", stage="reset")
         with self.lock:
             self.world.reset(request.seed)
-        return p.Ack(ok=True, message=f"dishwasher: {len(self.world.plates)} plates (seed {request.seed})")
+        return p.Ack(ok=True, message=f"dishwasher: {len(self.world.plates)} plates, a bowl and a mug (seed "
+                                      f"{request.seed})")
 
     def execute(self, request: p.ExecuteRequest, ctx: CallContext) -> p.ExecutionReport:
         traj = request.trajectory

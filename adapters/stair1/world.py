@@ -6,6 +6,8 @@ The camera (the SwissRanger-like sensor of ``adapters.stair2.camera``) is mounte
 (chosen: from above, plates standing side by side do not hide each other's rims, as they do seen from behind
 or from the side; the folded arm stands beside the rays).
 
+Objects: the plates standing in the tines, a bowl and a mug (``dishwasher.random_rack``).
+
 A trial (``execute``) follows the planner's waypoints and solves no IK (the grasp contract,
 docs/architecture.md): the arm's position servos track the trajectory to the pre-grasp, then the approach
 waypoints as a guarded move (it stops at the first contact of the gripper's body with anything but the
@@ -25,7 +27,7 @@ import numpy as np
 
 from stairgrasp.adapters.stair2.camera import DepthFrame, ToFCamera, ToFConfig, camera_pose_looking_at
 
-from .dishwasher import Dishwasher, Rack, build_dishwasher, random_plates, settle
+from .dishwasher import Dishwasher, Rack, build_dishwasher, random_rack, settle
 from .robot import PLATE, STAIR1
 
 __all__ = ["DishwasherWorld", "ExecutionResult", "WorldError"]
@@ -49,10 +51,12 @@ class ExecutionResult:
     held: bool
     failure: str
     message: str
+    object: str = ""  # the object the plates closed on ("" none)
 
 
 class DishwasherWorld:
-    """STAIR 1 in front of the dishwasher's lower rack with ``n_plates`` plates (seeded), camera included."""
+    """STAIR 1 in front of the dishwasher's lower rack with ``n_plates`` plates, a bowl and a mug (seeded),
+    camera included."""
 
     def __init__(self, seed: int = 0, n_plates: int = 3, rack: Rack = Rack(),
                  camera: ToFConfig = ToFConfig()) -> None:
@@ -61,11 +65,12 @@ class DishwasherWorld:
         self.reset(seed)
 
     def reset(self, seed: int) -> None:
-        """A new rack: plates placed from ``seed``, settled with the arm at home; the camera's noise seeded too."""
+        """A new rack: plates, a bowl and a mug placed from ``seed``, settled with the arm at home; the camera's
+        noise seeded too."""
         self.seed = int(seed)
         rng = np.random.default_rng(self.seed)
-        self.plates = random_plates(rng, self.rack, self.n_plates)
-        self.world: Dishwasher = build_dishwasher(self.plates, self.rack)
+        self.plates, self.vessels = random_rack(rng, self.rack, self.n_plates)
+        self.world: Dishwasher = build_dishwasher(self.plates, self.rack, vessels=self.vessels)
         m = self.model
         self.arm_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in STAIR1.arm_joints])
         self.hand_qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in STAIR1.hand.joint_names])
@@ -76,7 +81,9 @@ class DishwasherWorld:
         robot_bodies = {m.body(b).id for b in ("pedestal",)} | set(
             int(b) for b in range(m.nbody) if self._under(b, m.body("pedestal").id))
         self.robot_geoms = np.isin(m.geom_bodyid, sorted(robot_bodies))
-        self.object_bodies = np.array([m.body(f"obj_{p.name}").id for p in self.plates])
+        self.objects = (*self.plates, *self.vessels)
+        self.object_bodies = np.array([m.body(f"obj_{o.name}").id for o in self.objects])
+        self.object_classes = tuple("plate" if o in self.plates else o.kind for o in self.objects)
         settle(self.world, 1.0, np.asarray(STAIR1.home_q))
         base = self.data.xpos[m.body("base").id].copy()
         target = np.array([self.rack.near_x + 0.15, 0.0, self.rack.floor_z])
@@ -108,14 +115,27 @@ class DishwasherWorld:
         return self.camera.capture(self.data)
 
     def object_lowest_z(self) -> np.ndarray:
-        """(P,) the lowest point of each plate [m] (a disc standing or tilted: centre z less its reach down)."""
-        out = []
-        for p, b in zip(self.plates, self.object_bodies):
-            R = self.data.xmat[b].reshape(3, 3)
-            axis = R[:, 1]  # the disc's axis (the cylinder was turned onto y)
-            reach = p.diameter / 2 * math.sqrt(max(0.0, 1.0 - axis[2] ** 2)) + p.thickness / 2 * abs(axis[2])
-            out.append(self.data.xpos[b][2] - reach)
-        return np.array(out)
+        """(O,) a lower bound of each object's lowest point [m]: over its geoms, the centre's z less the bounding
+        radius (a plate standing on its rim: its centre less its radius, to 0.1 mm)."""
+        m, d = self.model, self.data
+        low = np.full(len(self.object_bodies), np.inf)
+        for k, b in enumerate(self.object_bodies):
+            geoms = np.flatnonzero(m.geom_bodyid == b)
+            low[k] = float(np.min(d.geom_xpos[geoms, 2] - m.geom_rbound[geoms]))
+        return low
+
+    def object_top(self, k: int) -> np.ndarray:
+        """(3,) a point on object ``k``'s top [m]: a plate's rim top, the point of a vessel's rim nearest the
+        arm's base axis (its opening's centre is empty space)."""
+        o, b = self.objects[k], self.object_bodies[k]
+        p = self.data.xpos[b].copy()
+        if self.object_classes[k] == "plate":
+            p[2] += o.diameter / 2
+            return p
+        towards = -p[:2] / max(float(np.linalg.norm(p[:2])), 1e-9)
+        p[:2] += (o.radius - o.wall / 2) * towards
+        p[2] += o.height
+        return p
 
     # ------------------------------------------------------------------------------------------- a trial
     def _touching(self, geom: int) -> set[int]:
@@ -173,13 +193,14 @@ class DishwasherWorld:
         if not objects:
             return ExecutionResult(True, False, False, "close", "failed at close: the plates closed on nothing"
                                    + (" (the approach stopped at a contact)" if stopped else ""))
+        name = self.objects[objects[0]].name
         if close_at + 1 < q.shape[0]:
             self._drive(arm[close_at:], times[close_at:], PLATE.travel)
         self._wait(HOLD_S)
         lifted = self._up(objects, start)
         if not lifted:
-            return ExecutionResult(True, False, False, "lift", "failed at lift: the object did not come up with the "
-                                   "gripper")
+            return ExecutionResult(True, False, False, "lift", f"failed at lift: {name} did not come up with the "
+                                   "gripper", name)
         q_hold = self.data.ctrl[self.arm_act].copy()
         dt = self.model.opt.timestep
         for i in range(int(round(SHAKE_S / dt))):
@@ -189,7 +210,7 @@ class DishwasherWorld:
         self._wait(0.5)
         held = self._up(objects, start)
         return ExecutionResult(True, True, held, "" if held else "shake",
-                               "held" if held else "failed at shake: dropped in the shake")
+                               f"held {name}" if held else f"failed at shake: {name} dropped in the shake", name)
 
     def _up(self, objects: list[int], start: np.ndarray) -> bool:
         z = self.data.xpos[self.object_bodies, 2]

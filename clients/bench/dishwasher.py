@@ -1,15 +1,16 @@
 """``bench dishwasher --robot stair1``: STAIR 1 unloading the dishwasher's lower rack, seed 000 Table 6.3.
 
-Every trial is a new rack (``adapters/stair1/dishwasher.py``: plates standing in its slots, placed from the
-trial's seed) behind ``adapter:stair1``; one request captures it, perceives, searches, scores, plans and executes
-(a trial: follow the plan, close, lift, hold 2 s, shake). The request names the rack's volume as its workspace
-(a user asks for the dishwasher, not the floor around it). The services are the deployment's, in process (as
+Every trial is a new rack (``adapters/stair1/dishwasher.py``: three plates standing in its slots, a bowl and
+a mug on its tine-free side, placed from the trial's seed) behind ``adapter:stair1``; trial i asks for an object
+of class i mod 3 (plate, bowl, mug; the plates in turn) by a point target at its top (as a user points at what
+to take out), and one request captures, perceives, searches, scores, plans and executes (a trial: follow the
+plan, close, lift, hold 2 s, shake); it holds when that object is held. The request names the rack's volume as
+its workspace (a user asks for the dishwasher, not the floor around it). The services are the deployment's, in process (as
 ``stairgrasp demo`` runs them); the selection model is the shipped one (trained with the BarrettHand's
 features: a model for the gripper is issue #14's). Trials run one after another (``--jobs`` is not used: the
 suite is short).
 
-Table 6.3's classes are plate, bowl and mug; the rack holds plates only so far (bowls and mugs, mugs' handles by
-convex decomposition, are issue #14's next step), so their rows say "not built".
+Table 6.3's classes are plate, bowl and mug.
 """
 
 from __future__ import annotations
@@ -27,14 +28,24 @@ __all__ = ["DEFAULT_TRIALS", "SEED_TABLE_6_3", "run"]
 
 # seed 000 Table 6.3 (STAIR 1, 50 trials): class -> (prediction good, actual success)
 SEED_TABLE_6_3: dict[str, tuple[float, float]] = {"plate": (1.00, 0.85), "bowl": (0.80, 0.75), "mug": (0.80, 0.60)}
-BUILT = ("plate",)
-DEFAULT_TRIALS = 20  # so one trial moves the plate's rate by 5 points
+CLASSES = ("plate", "bowl", "mug")
+DEFAULT_TRIALS = 30  # 10 a class: one trial moves a class's rate by 10 points
 WORKSPACE = ((0.10, -0.30, 0.10), (0.70, 0.30, 0.60))  # [m] the rack's volume in the robot's world frame
 
 
-def _failure(message: str) -> str:
+def _object_of(message: str) -> str:
+    """The object a STAIR 1 trial's message names ("held mug0", "failed at lift: bowl0 did not ..."); "" none."""
+    m = re.match(r"(?:held |failed at \w+: )(\w+)", message)
+    return m.group(1) if m and m.group(1) != "the" else ""
+
+
+def _failure(message: str, target: str) -> str:
     m = re.match(r"failed at (\w+)", message)
-    return f"execute: {m.group(1)}" if m else "execute: ?"
+    if m:
+        return f"execute: {m.group(1)}"
+    if message.startswith("held ") and _object_of(message) != target:
+        return "execute: another object"
+    return "execute: ?"
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
@@ -53,22 +64,31 @@ def run(options: BenchOptions) -> dict[str, Any]:
     workspace = p.Box(lo=WORKSPACE[0], hi=WORKSPACE[1])
     records: list[dict[str, Any]] = []
     with open_session(config) as session, ExitStack() as stack:
-        start_services(stack, session, names, config, Recorder(None), "bench-dishwasher")
+        started = start_services(stack, session, names, config, Recorder(None), "bench-dishwasher")
+        world = started[names.index("adapter:stair1")].adapter.world  # where the objects are: the targets
         with GraspClient(session=session) as client:
             wait_for_services(client.caller, tuple(names), timeout=120.0)
             for i in range(n):
                 _, rack_seed, request_seed = trial_seed(options.seed, "dishwasher", i)
                 client.caller.call("adapter", "reset", p.ResetRequest(scene="dishwasher", seed=rack_seed),
                                    timeout=60.0, instance="stair1")
+                cls = CLASSES[i % len(CLASSES)]
+                of_class = [k for k, c in enumerate(world.object_classes) if c == cls]
+                k = of_class[(i // len(CLASSES)) % len(of_class)]
+                name = world.objects[k].name
+                target = p.Target(kind="point", point=tuple(float(x) for x in world.object_top(k)))
                 t0 = time.perf_counter()
-                record: dict[str, Any] = {"index": i, "tags": {"class": "plate"}, "rack_seed": rack_seed,
-                                          "held": False, "lifted": False, "p_good": None, "failure": None}
+                record: dict[str, Any] = {"index": i, "tags": {"class": cls}, "object": name,
+                                          "rack_seed": rack_seed, "held": False, "lifted": False, "p_good": None,
+                                          "failure": None}
                 try:
                     r = client.grasp(strategy=options.strategy, execute=True, timeout=120.0, robot="stair1",
-                                     seed=request_seed, workspace=workspace)
-                    record.update(held=bool(r.outcome.held), lifted=bool(r.outcome.lifted),
+                                     seed=request_seed, workspace=workspace, target=target)
+                    got = _object_of(r.message) == name  # the trial names the object the plates closed on
+                    held = bool(r.outcome.held) and got
+                    record.update(held=held, lifted=bool(r.outcome.lifted) and got,
                                   p_good=None if r.chosen is None else r.chosen.score,
-                                  failure=None if r.outcome.held else _failure(r.message),
+                                  failure=None if held else _failure(r.message, name),
                                   stage_ms=dict(r.stage_ms), message=r.message)
                 except GraspError as e:
                     record.update(failure=f"{e.stage or '?'}: {e.code.value}", message=str(e))
@@ -86,8 +106,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
     for c, (seed_pred, seed_success) in SEED_TABLE_6_3.items():
         g = per_class.get(c)
         if g is None:
-            note = "not built" if c not in BUILT else "0"
-            rows.append(f"| {c} | {note} | - | - | - | {pct(seed_pred)} | {pct(seed_success)} |")
+            rows.append(f"| {c} | 0 | - | - | - | {pct(seed_pred)} | {pct(seed_success)} |")
         else:
             rows.append(f"| {c} | {g['trials']} | {pct(g['prediction_good'])} | {pct(g['lift_rate'])} | "
                         f"{pct(g['success_rate'])} | {pct(seed_pred)} | {pct(seed_success)} |")
@@ -96,8 +115,9 @@ def run(options: BenchOptions) -> dict[str, Any]:
     result["markdown"] = (
         f"## dishwasher (STAIR 1, {options.strategy}, {len(records)} trials, seed {options.seed})\n\n"
         + "\n".join(rows)
-        + "\n\nEach trial a new rack of three plates standing in its slots; the request captures it, plans and "
-          "executes (close, lift 15 cm, hold 2 s, shake). Prediction good = the chosen grasp's P(good) > 0.5 (the "
+        + "\n\nEach trial a new rack (three plates standing in its slots, a bowl and a mug); the request points at one "
+          "object of the trial's class, captures the rack, plans and executes (close, lift 15 cm, hold 2 s, shake); "
+          "held = that object held. Prediction good = the chosen grasp's P(good) > 0.5 (the "
           "shipped selection model, trained with the BarrettHand's features). Failures by stage: "
         + (fails or "none") + f". Request wall time incl. execution: p50 {lat['p50']:.0f} ms, p90 {lat['p90']:.0f} ms."
         + "\nGoal (issue #14): held >= 85% for every class.\n")
