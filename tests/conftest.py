@@ -91,3 +91,32 @@ def pytest_unconfigure(config) -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_EXIT_STATUS[-1])
+
+
+def mujoco_and_pinocchio(path: str):
+    """A robot MJCF loaded both ways: (MuJoCo model, its data), (pinocchio model, its data, collision model)."""
+    import mujoco
+    import pinocchio as pin
+
+    m = mujoco.MjModel.from_xml_path(path)
+    model = pin.buildModelFromMJCF(path)
+    return (m, mujoco.MjData(m)), (model, model.createData(), pin.buildGeomFromMJCF(model, path,
+                                                                                     pin.GeometryType.COLLISION))
+
+
+@pytest.fixture(scope="module")
+def mjcf_models(request):
+    """``mujoco_and_pinocchio`` of the test module's ``PATH`` (a robot MJCF)."""
+    return mujoco_and_pinocchio(str(request.module.PATH))
+
+
+@pytest.fixture(scope="module")
+def mj(mjcf_models):
+    """(MuJoCo model, data) of the test module's ``PATH``."""
+    return mjcf_models[0]
+
+
+@pytest.fixture(scope="module")
+def pinm(mjcf_models):
+    """(pinocchio model, data, collision model) of the test module's ``PATH``."""
+    return mjcf_models[1]

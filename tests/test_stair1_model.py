@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from test_search import box_surface
+from test_stair2_model import PRIMITIVES, _coal_size, _random_q, _site
 
 from stairgrasp.adapters.registry import get_robot, list_robots
 from stairgrasp.adapters.stair1.robot import PARALLEL_GRIPPER, PLATE, STAIR1
@@ -23,37 +24,11 @@ PATH = str(STAIR1.mjcf_path)
 # ../shared/ROBOT_FACTS.md: the Katana 6M180's joint limits [rad] and link lengths [m]
 PUBLISHED_LIMITS = [(-3.03, 2.89), (-0.14, 2.17), (-2.22, 2.05), (-2.03, 1.88), (-2.99, 2.87)]
 LINKS = (0.190, 0.139, 0.1473)
-_G = mujoco.mjtGeom
-PRIMITIVES = {_G.mjGEOM_CAPSULE, _G.mjGEOM_BOX, _G.mjGEOM_CYLINDER, _G.mjGEOM_SPHERE}
-
-
-@pytest.fixture(scope="module")
-def mj():
-    m = mujoco.MjModel.from_xml_path(PATH)
-    return m, mujoco.MjData(m)
-
-
-@pytest.fixture(scope="module")
-def pinm():
-    model = pin.buildModelFromMJCF(PATH)
-    geom = pin.buildGeomFromMJCF(model, PATH, pin.GeometryType.COLLISION)
-    return model, model.createData(), geom
 
 
 @pytest.fixture(scope="module")
 def katana() -> RobotModel:
     return RobotModel.from_mjcf(STAIR1.mjcf_path.read_text(), STAIR1.hand, STAIR1.arm_joints, STAIR1.ready_q)
-
-
-def _site(d, name):
-    T = np.eye(4)
-    T[:3, :3] = d.site(name).xmat.reshape(3, 3)
-    T[:3, 3] = d.site(name).xpos
-    return T
-
-
-def _random_q(m, rng, n):
-    return rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1], size=(n, m.nq))
 
 
 def test_registered_and_compiled_the_same_in_mujoco_and_pinocchio(mj, pinm):
@@ -82,10 +57,7 @@ def test_mujoco_and_pinocchio_place_the_sites_and_collision_shapes_the_same(mj, 
         for i, o in enumerate(geom.geometryObjects):
             np.testing.assert_allclose(gdata.oMg[i].translation, d.geom_xpos[i], atol=1e-9, err_msg=o.name)
             np.testing.assert_allclose(gdata.oMg[i].rotation, d.geom_xmat[i].reshape(3, 3), atol=1e-9)
-            g = o.geometry
-            size = {"Box": lambda: np.asarray(g.halfSide), "Sphere": lambda: np.array([g.radius]),
-                    "Capsule": lambda: np.array([g.radius, g.halfLength]),
-                    "Cylinder": lambda: np.array([g.radius, g.halfLength])}[type(g).__name__]()
+            size = _coal_size(o.geometry)
             np.testing.assert_allclose(size, m.geom_size[i][:len(size)], atol=1e-12, err_msg=o.name)
 
 

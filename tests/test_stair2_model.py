@@ -31,19 +31,6 @@ _G = mujoco.mjtGeom
 PRIMITIVES = {_G.mjGEOM_CAPSULE, _G.mjGEOM_BOX, _G.mjGEOM_CYLINDER, _G.mjGEOM_SPHERE}
 
 
-@pytest.fixture(scope="module")
-def mj():
-    m = mujoco.MjModel.from_xml_path(PATH)
-    return m, mujoco.MjData(m)
-
-
-@pytest.fixture(scope="module")
-def pinm():
-    model = pin.buildModelFromMJCF(PATH)
-    geom = pin.buildGeomFromMJCF(model, PATH, pin.GeometryType.COLLISION)
-    return model, model.createData(), geom
-
-
 def _site(d, name):
     T = np.eye(4)
     T[:3, :3] = d.site(name).xmat.reshape(3, 3)

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from stairgrasp import protocol as p
-from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.robots import describe_entry
 from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
+
+from ..adapter_service import AdapterService, SensingVerbs
 
 from .robot import STAIR1
 from .world import DishwasherWorld, WorldError
@@ -44,7 +45,7 @@ class DishwasherAdapterConfig:
 CONFIG = DishwasherAdapterConfig
 
 
-class DishwasherAdapter:
+class DishwasherAdapter(SensingVerbs):
     """The simulated STAIR 1 behind the adapter verbs."""
 
     def __init__(self, config: DishwasherAdapterConfig = DishwasherAdapterConfig()) -> None:
@@ -56,24 +57,6 @@ class DishwasherAdapter:
 
     def close(self) -> None:
         pass
-
-    def _state(self) -> p.RobotState:
-        return p.RobotState(joint_names=list(self.entry.joint_names), q=self.world.state())
-
-    def capture(self, _: p.CaptureRequest, ctx: CallContext) -> p.Capture:
-        with self.lock:
-            frame = self.world.capture()
-            state = self._state()
-        ctx.log.depth("camera/depth", frame.depth, frame.K)
-        return p.Capture(frame=frame_to_wire(frame.depth, frame.K, frame.T_world_camera, frame.stamp, "tof"),
-                         state=state)
-
-    def state(self, _: p.CaptureRequest, ctx: CallContext) -> p.RobotState:
-        with self.lock:
-            return self._state()
-
-    def describe(self, _: p.DescribeRequest, ctx: CallContext) -> p.RobotDescription:
-        return self.description
 
     def reset(self, request: p.ResetRequest, ctx: CallContext) -> p.Ack:
         if request.scene.strip() not in SCENES:
@@ -101,29 +84,6 @@ class DishwasherAdapter:
                                  message=result.message)
 
 
-class _AdapterService(Service):
-    """The adapter's Service, which also answers the robot-description key (DESIGN.md "Zenoh")."""
-
-    def __init__(self, adapter: DishwasherAdapter, *args, **kw) -> None:
-        super().__init__(*args, **kw)
-        self.adapter = adapter
-        self._payload = p.encode(adapter.description, "description")
-        self._queryable = None
-
-    def start(self) -> None:
-        super().start()
-        key = p.robot_description_key(self.adapter.entry.name)
-        payload = self._payload
-        self._queryable = self.session.declare_queryable(key, lambda q: q.reply(key, payload), complete=True)
-
-    def close(self, grace_s: float = 1.5) -> None:
-        if self._queryable is not None:
-            self._queryable.undeclare()
-            self._queryable = None
-        super().close(grace_s)
-        self.adapter.close()
-
-
 def build(ctx: BuildContext, config: DishwasherAdapterConfig = DishwasherAdapterConfig()) -> Service:
     """The adapter service; its instance key is the robot's name."""
     adapter = DishwasherAdapter(config)
@@ -131,6 +91,6 @@ def build(ctx: BuildContext, config: DishwasherAdapterConfig = DishwasherAdapter
              Verb("execute", p.ExecuteRequest, adapter.execute), Verb("describe", p.DescribeRequest,
                                                                       adapter.describe),
              Verb("reset", p.ResetRequest, adapter.reset)]
-    return _AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
+    return AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
                            workers=max(2, ctx.node.workers), max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                            model_hashes={"robot": adapter.description.hash[:16]})

@@ -14,14 +14,14 @@ import json
 import logging
 import threading
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from stairgrasp import protocol as p
-from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.robots import describe_entry
 from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
+
+from ..adapter_service import AdapterService, SensingVerbs
 
 from .rehearsal import Rehearsal, RehearsalConfig, RehearsalError
 from .robot import STAIR2
@@ -49,7 +49,7 @@ class SimAdapterConfig:
 CONFIG = SimAdapterConfig
 
 
-class SimAdapter:
+class SimAdapter(SensingVerbs):
     """The simulated robot behind the adapter verbs."""
 
     def __init__(self, scene: str = DEFAULT_SCENE, seed: int = 0, trial: TrialConfig = TrialConfig(),
@@ -69,24 +69,6 @@ class SimAdapter:
     def close(self) -> None:
         self.world.close()
         self.rehearsal.close()
-
-    def _state(self) -> p.RobotState:
-        return p.RobotState(joint_names=list(self.entry.joint_names), q=np.asarray(self.world.state(), np.float64))
-
-    def capture(self, _: p.CaptureRequest, ctx: CallContext) -> p.Capture:
-        with self.lock:
-            frame = self.world.capture()
-            state = self._state()
-        ctx.log.depth("camera/depth", frame.depth, frame.K)
-        return p.Capture(frame=frame_to_wire(frame.depth, frame.K, frame.T_world_camera, frame.stamp, "tof"),
-                         state=state)
-
-    def state(self, _: p.CaptureRequest, ctx: CallContext) -> p.RobotState:
-        with self.lock:
-            return self._state()
-
-    def describe(self, _: p.DescribeRequest, ctx: CallContext) -> p.RobotDescription:
-        return self.description
 
     def reset(self, request: p.ResetRequest, ctx: CallContext) -> p.Ack:
         text = request.scene.strip()
@@ -178,29 +160,6 @@ def _out_of_time(ctx: CallContext, margin_s: float = 1.5) -> bool:
     return ctx.cancelled.is_set() or (left is not None and left < margin_s)
 
 
-class _AdapterService(Service):
-    """The adapter's Service, which also answers the robot-description key (DESIGN.md "Zenoh")."""
-
-    def __init__(self, adapter: SimAdapter, *args: Any, **kw: Any) -> None:
-        super().__init__(*args, **kw)
-        self.adapter = adapter
-        self._description_payload = p.encode(adapter.description, "description")
-        self._description_q: Any = None
-
-    def start(self) -> None:
-        super().start()
-        key = p.robot_description_key(self.adapter.entry.name)
-        payload = self._description_payload  # pre-encoded: the callback only sends bytes
-        self._description_q = self.session.declare_queryable(key, lambda q: q.reply(key, payload), complete=True)
-
-    def close(self, grace_s: float = 1.5) -> None:
-        if self._description_q is not None:
-            self._description_q.undeclare()
-            self._description_q = None
-        super().close(grace_s)
-        self.adapter.close()
-
-
 def build(ctx: BuildContext, config: SimAdapterConfig = SimAdapterConfig()) -> Service:
     """The adapter service; its instance key is the robot's name whatever ``ctx.instance`` says."""
     adapter = SimAdapter(config.scene, config.seed, config.trial, config.rehearsal)
@@ -208,6 +167,6 @@ def build(ctx: BuildContext, config: SimAdapterConfig = SimAdapterConfig()) -> S
              Verb("execute", p.ExecuteRequest, adapter.execute), Verb("describe", p.DescribeRequest,
                                                                       adapter.describe),
              Verb("reset", p.ResetRequest, adapter.reset), Verb("rehearse", p.RehearseRequest, adapter.rehearse)]
-    return _AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
+    return AdapterService(adapter, ctx.session, "adapter", adapter.entry.name, verbs,
                            workers=max(2, ctx.node.workers), max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                            model_hashes={"robot": adapter.description.hash[:16]})

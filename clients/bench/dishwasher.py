@@ -5,8 +5,8 @@ a mug on its tine-free side, placed from the trial's seed) behind ``adapter:stai
 of class i mod 3 (plate, bowl, mug; the plates in turn) by a point target at its top (as a user points at what
 to take out), and one request captures, perceives, searches, scores, plans and executes (a trial: follow the
 plan, close, lift, hold 2 s, shake); it holds when that object is held. The request names the rack's volume as
-its workspace (a user asks for the dishwasher, not the floor around it). The services are the deployment's, in process (as
-``stairgrasp demo`` runs them); the selection model is the shipped one (trained with the BarrettHand's
+its workspace (a user asks for the dishwasher, not the floor around it). The services are the deployment's,
+in process (as ``stairgrasp demo`` runs them); the selection model is the shipped one (trained with the BarrettHand's
 features: a model for the gripper is issue #14's). Trials run one after another (``--jobs`` is not used: the
 suite is short).
 
@@ -101,7 +101,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
     result["records"] = records
     preds = [r["p_good"] > 0.5 for r in records if r.get("p_good") is not None]
     result["prediction_good"] = sum(preds) / len(records) if records else None
-    rows = ["| class | trials | prediction good | lifted | held | seed 000: prediction good | seed 000: actual success |",
+    rows = ["| class | trials | prediction good | lifted | held | seed 000: prediction good "
+            "| seed 000: actual success |",
             "|---|---|---|---|---|---|---|"]
     for c, (seed_pred, seed_success) in SEED_TABLE_6_3.items():
         g = per_class.get(c)

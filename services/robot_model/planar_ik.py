@@ -26,7 +26,7 @@ import logging
 import numpy as np
 import pinocchio as pin
 
-from stairgrasp.services.robot_model.srs_ik import joint_axis
+from stairgrasp.services.robot_model.srs_ik import chain_axes, palms_at_targets
 
 __all__ = ["PlanarWristIK"]
 
@@ -63,19 +63,10 @@ class PlanarWristIK:
                    upper: np.ndarray) -> "PlanarWristIK | None":
         """The solver when the arm-only pinocchio model (5 revolute joints in chain order) has the structure of
         the module docstring; None otherwise."""
-        if ik_model.njoints != 6 or ik_model.nq != 5:
+        chain = chain_axes(ik_model, 5)
+        if chain is None:
             return None
-        data = ik_model.createData()
-        pin.framesForwardKinematics(ik_model, data, np.zeros(5))
-        axes, origins = [], []
-        for j in range(1, 6):
-            local = joint_axis(ik_model.joints[j])
-            if local is None or ik_model.parents[j] != j - 1:
-                return None
-            M = data.oMi[j]
-            axes.append(M.rotation @ local)
-            origins.append(M.translation.copy())
-        axes, origins = np.array(axes), np.array(origins)
+        axes, origins, data = chain
         a1, n = axes[0], axes[1]
         if abs(float(a1 @ n)) > _GEOMETRY_TOL:
             return None
@@ -219,12 +210,4 @@ class PlanarWristIK:
         """(B,) True where pinocchio's forward kinematics put the palm at the target to ``_FK_TOL``."""
         rows = np.flatnonzero(ok)
         T = self.palm_poses(q[rows])
-        err_p = np.linalg.norm(T[:, :3, 3] - P[rows], axis=1)
-        z = T[:, :3, 2]
-        err_a = np.arctan2(np.linalg.norm(np.cross(z, O[rows]), axis=1), np.einsum("ni,ni->n", z, O[rows]))
-        agree = (err_p <= _FK_TOL) & (err_a <= _FK_TOL)
-        for n in np.flatnonzero(~agree):
-            log.warning("planar-wrist IK disagrees with FK (%.2e m, %.2e rad): solution dropped", err_p[n], err_a[n])
-        good = np.zeros(q.shape[0], dtype=bool)
-        good[rows[agree]] = True
-        return good
+        return palms_at_targets(T[:, :3, 3], T[:, :3, 2], P, O, rows, q.shape[0], "planar-wrist IK", _FK_TOL)

@@ -29,7 +29,7 @@ import pinocchio as pin
 from stairgrasp.services.robot_model.errors import RobotModelError
 from stairgrasp.services.robot_model.srs_kernel import palm_poses, palm_rows, solve_rows
 
-__all__ = ["SRSConfig", "SphericalWristIK", "joint_axis"]
+__all__ = ["chain_axes", "palms_at_targets", "SRSConfig", "SphericalWristIK", "joint_axis"]
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +123,25 @@ def _closest_point(points: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, fl
     return c, dist
 
 
+def chain_axes(ik_model: pin.Model, n: int) -> tuple[np.ndarray, np.ndarray, pin.Data] | None:
+    """The world axes (n, 3) and a point on each (n, 3) of an arm-only model's ``n`` revolute joints at q = 0,
+    with the model's data at q = 0 (frames placed); None unless the model is exactly such a chain (each
+    joint the child of the one before, each a one-axis revolute joint)."""
+    if ik_model.njoints != n + 1 or ik_model.nq != n:
+        return None
+    data = ik_model.createData()
+    pin.framesForwardKinematics(ik_model, data, np.zeros(n))
+    axes, origins = [], []
+    for j in range(1, n + 1):
+        local = joint_axis(ik_model.joints[j])
+        if local is None or ik_model.parents[j] != j - 1:
+            return None
+        M = data.oMi[j]
+        axes.append(M.rotation @ local)
+        origins.append(M.translation.copy())
+    return np.array(axes), np.array(origins), data
+
+
 class SphericalWristIK:
     """The closed-form solver of one arm (immutable; thread-safe: it holds no pinocchio data).
 
@@ -160,20 +179,10 @@ class SphericalWristIK:
                    config: SRSConfig = SRSConfig()) -> "SphericalWristIK | None":
         """The solver when the arm-only pinocchio model (7 revolute joints in chain order) has a spherical
         shoulder, a spherical wrist and the palm on the last axis; None otherwise."""
-        if ik_model.njoints != 8 or ik_model.nq != 7:
+        chain = chain_axes(ik_model, 7)
+        if chain is None:
             return None
-        data = ik_model.createData()
-        q0 = np.zeros(7)
-        pin.framesForwardKinematics(ik_model, data, q0)
-        axes, origins = [], []
-        for j in range(1, 8):
-            local = joint_axis(ik_model.joints[j])
-            if local is None or ik_model.parents[j] != j - 1:
-                return None
-            M = data.oMi[j]
-            axes.append(M.rotation @ local)
-            origins.append(M.translation.copy())
-        axes, origins = np.array(axes), np.array(origins)
+        axes, origins, data = chain
         S, ds = _closest_point(origins[:3], axes[:3])
         W, dw = _closest_point(origins[4:], axes[4:])
         if ds > _CONCURRENCE_TOL or dw > _CONCURRENCE_TOL:
@@ -319,12 +328,19 @@ class SphericalWristIK:
                 pin.framesForwardKinematics(self._model, data, q[b])
                 M = data.oMf[self._palm]
                 p[n], z[n] = M.translation, M.rotation[:, 2]
-        err_p = np.linalg.norm(p - P[rows], axis=1)
-        err_a = np.arctan2(np.linalg.norm(np.cross(z, O[rows]), axis=1), np.einsum("ni,ni->n", z, O[rows]))
-        agree = (err_p <= _FK_TOL) & (err_a <= _FK_TOL)
-        for n in np.flatnonzero(~agree):
-            log.warning("closed-form IK disagrees with FK (%.2e m, %.2e rad): solution dropped", err_p[n], err_a[n])
-        good = np.zeros(q.shape[0], dtype=bool)
-        good[rows[agree]] = True
-        return good
+        return palms_at_targets(p, z, P, O, rows, q.shape[0], "closed-form IK")
+
+
+def palms_at_targets(p: np.ndarray, z: np.ndarray, P: np.ndarray, O: np.ndarray, rows: np.ndarray, n: int,
+                     solver: str, tol: float = _FK_TOL) -> np.ndarray:
+    """(n,) True at ``rows`` whose forward kinematics (palm points p and out axes z, (R, 3) each) put the palm
+    at its target (P, O (n, 3) rows) to ``tol`` [m, rad]; a row that does not is logged and dropped."""
+    err_p = np.linalg.norm(p - P[rows], axis=1)
+    err_a = np.arctan2(np.linalg.norm(np.cross(z, O[rows]), axis=1), np.einsum("ni,ni->n", z, O[rows]))
+    agree = (err_p <= tol) & (err_a <= tol)
+    for k in np.flatnonzero(~agree):
+        log.warning("%s disagrees with FK (%.2e m, %.2e rad): solution dropped", solver, err_p[k], err_a[k])
+    good = np.zeros(n, dtype=bool)
+    good[rows[agree]] = True
+    return good
 

@@ -1,0 +1,70 @@
+"""What every simulated robot's ``adapter`` service shares: the ``Service`` that also answers the robot's
+description key (DESIGN.md "Zenoh"), and the ``capture`` / ``state`` / ``describe`` verbs over a world that
+has ``capture()`` (a ``DepthFrame``) and ``state()`` (the arm's then the hand's joint values)."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+
+from stairgrasp import protocol as p
+from stairgrasp.services.convert import frame_to_wire
+from stairgrasp.services.robot_model.entry import RobotEntry
+from stairgrasp.services.runtime import CallContext, Service
+
+__all__ = ["AdapterService", "SensingVerbs"]
+
+
+class SensingVerbs:
+    """``capture``, ``state`` and ``describe`` of a simulated robot: ``world`` (``capture()``, ``state()``),
+    ``entry`` (its ``RobotEntry``), ``description`` (its wire description) and ``lock`` (serialises the verbs
+    that touch the simulator) are set by the adapter."""
+
+    world: Any
+    entry: RobotEntry
+    description: p.RobotDescription
+    lock: threading.Lock
+
+    def _state(self) -> p.RobotState:
+        return p.RobotState(joint_names=list(self.entry.joint_names), q=np.asarray(self.world.state(), np.float64))
+
+    def capture(self, _: p.CaptureRequest, ctx: CallContext) -> p.Capture:
+        with self.lock:
+            frame = self.world.capture()
+            state = self._state()
+        ctx.log.depth("camera/depth", frame.depth, frame.K)
+        return p.Capture(frame=frame_to_wire(frame.depth, frame.K, frame.T_world_camera, frame.stamp, "tof"),
+                         state=state)
+
+    def state(self, _: p.CaptureRequest, ctx: CallContext) -> p.RobotState:
+        with self.lock:
+            return self._state()
+
+    def describe(self, _: p.DescribeRequest, ctx: CallContext) -> p.RobotDescription:
+        return self.description
+
+
+class AdapterService(Service):
+    """An adapter's Service, which also answers its robot's description key with the pre-encoded description
+    (the callback only sends bytes); closing it closes the adapter."""
+
+    def __init__(self, adapter: Any, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.adapter = adapter
+        self._description_payload = p.encode(adapter.description, "description")
+        self._description_q: Any = None
+
+    def start(self) -> None:
+        super().start()
+        key = p.robot_description_key(self.adapter.entry.name)
+        payload = self._description_payload
+        self._description_q = self.session.declare_queryable(key, lambda q: q.reply(key, payload), complete=True)
+
+    def close(self, grace_s: float = 1.5) -> None:
+        if self._description_q is not None:
+            self._description_q.undeclare()
+            self._description_q = None
+        super().close(grace_s)
+        self.adapter.close()
