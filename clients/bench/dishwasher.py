@@ -5,10 +5,10 @@ a mug on its tine-free side, placed from the trial's seed) behind ``adapter:stai
 of class i mod 3 (plate, bowl, mug; the plates in turn) by a point target at its top (as a user points at what
 to take out), and one request captures, perceives, searches, scores, plans and executes (a trial: follow the
 plan, close, lift, hold 2 s, shake); it holds when that object is held. The request names the rack's volume as
-its workspace (a user asks for the dishwasher, not the floor around it). The services are the deployment's,
-in process (as ``stairgrasp demo`` runs them); the selection model is the shipped one (trained with the BarrettHand's
-features: a model for the gripper is issue #14's). Trials run one after another (``--jobs`` is not used: the
-suite is short).
+its workspace (a user asks for the dishwasher, not the floor around it). The services are the
+deployment's, in process (as ``stairgrasp demo`` runs them); the selection model is the shipped one (trained
+with the BarrettHand's features: a model for the gripper is issue #14's). Trials run one after another
+(``--jobs`` is not used: the suite is short).
 
 Table 6.3's classes are plate, bowl and mug.
 """
