@@ -183,3 +183,19 @@ def test_cli_covers_stair1(capsys):
     assert info["arm_joints"] == list(STAIR1.arm_joints) and info["hand"]["name"] == PARALLEL_GRIPPER.name
     assert robot_cli.cmd_fk(argparse.Namespace(robot="stair1", q="0,0,0,0,0,0,0", frame="palm", json=True)) == 2
     assert capsys.readouterr().err.startswith("error:")
+
+
+def test_the_upper_arm_clears_the_base_over_its_whole_range(katana) -> None:
+    """Reaching down into a rack takes J2 near its 2.17 rad limit: the base housing never meets the upper arm
+    there (the arm folding onto its pedestal and base with the forearm and wrist does: those are real)."""
+    import pinocchio as pin
+
+    cm, cd = katana.collision_model, katana._cdata_arm
+    pair = next(i for i, cp in enumerate(cm.collisionPairs)
+                if {cm.geometryObjects[cp.first].name, cm.geometryObjects[cp.second].name}
+                == {"base_geom", "link2_geom"})
+    for q2 in np.linspace(-0.14, 2.17, 24):
+        for q3 in np.linspace(-2.22, 2.05, 12):
+            qf = katana.q_full(np.array([0.3, q2, q3, 0.5, 0.0]))
+            pin.computeCollisions(katana.model, katana.data, cm, cd, qf, False)
+            assert not cd.collisionResults[pair].isCollision(), (q2, q3)

@@ -8,16 +8,17 @@ Layout (world frame as the robot's: z up, +x forward; chosen, and why):
   reach (0.33 m shoulder to wrist, the wrist 0.22 m behind the palm) takes plates standing in its first rows
   from above;
 - tines: 3 mm-radius rods 8 cm tall in rows along x, the rows 4 cm apart in y (a 3.4 cm slot between two
-  rods) on the rack's left (y > 0.01 m); a plate stands in a slot, leaning on the tines; the right side is
-  free of tines, for bowls and mugs standing on the rack's floor;
+  rods) on the rack's left (y > 0.03 m); a plate stands in every other slot, leaning on the tines; the right
+  side is free of tines, for bowls and mugs standing on the rack's floor;
 - plates: solid discs, 22-26 cm across and 1.6-2.2 cm thick (a dinner plate's rim to foot height, the
   thickness the plates close across), porcelain density 2400 kg/m^3 scaled by 0.25 for the disc being solid
   where a plate is a shell (0.36-0.70 kg; dinner plates weigh 0.4-0.7 kg), sliding friction 0.5 (glazed,
   wet); the disc's
   plane is the xz plane (its face normal along y), so a top grasp closes across its thickness.
 
-- a bowl (rim 12-14 cm across, 6-8 cm tall, a 10 cm foot) and a mug (7.5-8.5 cm across, 9-10.5 cm tall, a
-  handle) stand upright in the tine-free side; 5 mm ceramic walls (2400 kg/m^3: 0.35-0.55 kg), friction 0.5. Both
+- a bowl (rim 11.6-12.4 cm across, 6-8 cm tall, a 10 cm foot) and a mug (7.5-8.2 cm across, 9-10.5 cm tall,
+  a handle) stand upright in the tine-free side, 3 cm or more apart and from the tines (``SEPARATION``: the
+  perception's segments join anything closer, and this session does not separate touching objects); 5 mm ceramic walls (2400 kg/m^3: 0.35-0.55 kg), friction 0.5. Both
   are made of convex pieces, which is their convex decomposition by construction (not a hull: the hull of a
   bowl or a mug would fill its inside and close its handle): a foot disc, 16 staves round the wall (tilted
   out for the bowl), and for the mug three capsules that make its handle.
@@ -49,6 +50,9 @@ PLATE_FRICTION = 0.5
 CERAMIC_DENSITY = 2400.0  # [kg/m^3] bowls' and mugs' walls
 VESSEL_FRICTION = 0.5
 STAVES = 16
+# [m] the bowl, the mug and the tines stand at least this far apart: perception joins points in touching 1.5 cm
+# voxels into one segment (points 3 cm apart along an axis never share or touch a voxel)
+SEPARATION = 0.03
 
 
 class DishwasherError(ValueError):
@@ -67,7 +71,7 @@ class Rack:
     row_pitch: float = 0.04  # between tine rows along y
     tine_pitch: float = 0.05  # between tines along a row (x)
     friction: float = 0.6  # plastic-coated wire
-    tines_from_y: float = 0.01  # the tine rows start here and run to the rack's left side; the right is free
+    tines_from_y: float = 0.03  # the tine rows start here and run to the rack's left side; the right is free
 
     def __post_init__(self) -> None:
         if not (self.size[0] > 0 and self.size[1] > 0 and self.row_pitch > 2 * self.tine_radius
@@ -103,9 +107,10 @@ def random_plates(rng: np.random.Generator, rack: Rack = Rack(), n: int = 3) -> 
     """``n`` plates in distinct slots of the rack's near half, at random x along the slot, diameters 22-26 cm and
     thicknesses 1.6-2.2 cm."""
     slots = rack.slots()
-    if n > len(slots) // 2:
-        raise DishwasherError(f"{n} plates need {2 * n} slots (every other one), the rack has {len(slots)}")
-    picks = np.sort(rng.choice(np.arange(0, len(slots), 2), size=n, replace=False))
+    every_other = np.arange(0, len(slots), 2)
+    if n > every_other.size:
+        raise DishwasherError(f"{n} plates need {2 * n - 1} slots (every other one), the rack has {len(slots)}")
+    picks = np.sort(rng.choice(every_other, size=n, replace=False))
     plates = []
     for k, s in enumerate(picks):
         d = float(rng.uniform(0.22, 0.26))
@@ -178,21 +183,23 @@ class VesselSpec:
 
 def random_vessels(rng: np.random.Generator, rack: Rack = Rack()) -> tuple[VesselSpec, ...]:
     """A bowl and a mug side by side on the tine-free side, near the rack's front edge (the arm's reach), the
-    mug's handle pointing forward or back (along x) within 30 deg."""
+    mug's handle pointing forward or back (along x) within 30 deg; ``SEPARATION`` apart and from the tines.
+    Sizes that do not fit are drawn again (the same generator: the same layout for a seed)."""
     lo_y = -rack.size[1] / 2
-    rb = float(rng.uniform(0.06, 0.07))
-    bowl = VesselSpec("bowl0", "bowl", rack.near_x + rb + float(rng.uniform(0.01, 0.04)),
-                      lo_y + rb + float(rng.uniform(0.005, 0.012)), rb, 0.05, float(rng.uniform(0.06, 0.08)))
-    rm = float(rng.uniform(0.0375, 0.0425))
-    handle = float(rng.uniform(-math.pi / 6, math.pi / 6)) + (math.pi if rng.random() < 0.5 else 0.0)
-    probe = VesselSpec("mug0", "mug", 0.0, 0.0, rm, rm, 0.1, handle_angle=handle)
-    hx, hy = probe.extent()
-    y = bowl.y + rb + hy + float(rng.uniform(0.004, 0.01))
-    mug = VesselSpec("mug0", "mug", rack.near_x + hx + float(rng.uniform(0.01, 0.04)), y, rm, rm,
-                     float(rng.uniform(0.09, 0.105)), handle_angle=handle)
-    if y + hy > rack.tines_from_y - rack.tine_radius:
-        raise DishwasherError("the tine-free side is too narrow for a bowl and a mug")
-    return bowl, mug
+    for _ in range(50):
+        rb = float(rng.uniform(0.058, 0.062))
+        bowl = VesselSpec("bowl0", "bowl", rack.near_x + rb + float(rng.uniform(0.01, 0.04)),
+                          lo_y + rb + float(rng.uniform(0.005, 0.008)), rb, 0.05, float(rng.uniform(0.06, 0.08)))
+        rm = float(rng.uniform(0.0375, 0.041))
+        handle = float(rng.uniform(-math.pi / 6, math.pi / 6)) + (math.pi if rng.random() < 0.5 else 0.0)
+        probe = VesselSpec("mug0", "mug", 0.0, 0.0, rm, rm, 0.1, handle_angle=handle)
+        hx, hy = probe.extent()
+        y = bowl.y + rb + hy + float(rng.uniform(SEPARATION, SEPARATION + 0.003))
+        mug = VesselSpec("mug0", "mug", rack.near_x + hx + float(rng.uniform(0.01, 0.04)), y, rm, rm,
+                         float(rng.uniform(0.09, 0.105)), handle_angle=handle)
+        if y + hy <= rack.tines_from_y - rack.tine_radius - SEPARATION:
+            return bowl, mug
+    raise DishwasherError("the tine-free side is too narrow for a bowl and a mug")
 
 
 def random_rack(rng: np.random.Generator, rack: Rack = Rack(), n_plates: int = 3

@@ -13,7 +13,8 @@
   Body linkI carries joint jI; the flange (site `flange`) is on J5's axis at the end of the 147.3 mm wrist.
   Masses (chosen; the Katana 6M180 weighs about 4.3 kg with its gripper): shoulder 0.8, upper arm 0.6, forearm 0.5,
   wrist 0.4, roll link + gripper body 0.35, plates 0.03 each (kg); inertias of solid shapes of those masses.
-  Effort limits (chosen): 10 15 10 6 2 N m. With gravity compensated (gravcomp on the robot's bodies, routed
+  The base housing (a cylinder from the base plate to 9 cm below J2) stays clear of the upper arm over J2's
+  whole published range (at 2.17 rad the upper arm passes 6 mm from its rim). Effort limits (chosen): 10 15 10 6 2 N m. With gravity compensated (gravcomp on the robot's bodies, routed
   through the arm actuators), the rated 0.5 kg payload at full reach needs about 3 N m at J2.
 
   Layout (world frame: z up, origin on the floor under the arm, +x = forward): pedestal 0.25 x 0.25 m, top at
@@ -53,8 +54,8 @@
       <geom name="pedestal_geom" type="box" size="0.125 0.125 0.225" pos="0 0 0.225" contype="1" conaffinity="1" rgba="0.35 0.35 0.38 1"/>
 
       <body name="base" pos="0 0 0.6515">
-        <inertial pos="0 0 -0.13" mass="1.5" diaginertia="0.0038 0.0038 0.0027"/>
-        <geom name="base_geom" type="cylinder" size="0.06 0.07" pos="0 0 -0.13" contype="1" conaffinity="1" rgba="0.75 0.75 0.2 1"/>
+        <inertial pos="0 0 -0.14" mass="1.5" diaginertia="0.0033 0.0033 0.0027"/>
+        <geom name="base_geom" type="cylinder" size="0.06 0.05575" pos="0 0 -0.14575" contype="1" conaffinity="1" rgba="0.75 0.75 0.2 1"/>
 
         <body name="link1" pos="0 0 0" gravcomp="1">
           <inertial pos="0 0 0" mass="0.8" diaginertia="0.00097 0.00097 0.00097"/>
