@@ -41,6 +41,13 @@ def cmd_request(args: argparse.Namespace) -> int:
         print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
               if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
         return 1
+    try:
+        workspace = _workspace(args.workspace)
+    except ValueError as e:  # refused before connecting
+        message = f"--workspace: {e}"
+        print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
+              if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
+        return 1
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
         client = GraspClient(connect=connect)
@@ -55,7 +62,7 @@ def cmd_request(args: argparse.Namespace) -> int:
         try:
             result = client.grasp(strategy=args.strategy, execute=args.execute, timeout=args.timeout,
                                   on_progress=show, robot=args.robot, search_mode=args.search_mode,
-                                  seed=args.seed, rehearse=args.rehearse)
+                                  seed=args.seed, rehearse=args.rehearse, workspace=workspace)
         except GraspError as e:
             if args.json:
                 print(json.dumps({"error": {"code": e.code.value, "stage": e.stage, "message": e.message,
@@ -74,6 +81,22 @@ def cmd_request(args: argparse.Namespace) -> int:
     return 0
 
 
+def _workspace(text: str | None) -> p.Box | None:
+    """``--workspace LO_X,LO_Y,LO_Z,HI_X,HI_Y,HI_Z`` [m] as a wire box (None when not given)."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"six comma-separated numbers expected, got {text!r}") from None
+    if len(values) != 6:
+        raise ValueError(f"six comma-separated numbers expected (lo x, y, z, hi x, y, z), got {len(values)}")
+    try:
+        return p.Box(lo=tuple(values[:3]), hi=tuple(values[3:]))
+    except ValueError as e:
+        raise ValueError(f"not a box: {str(e).splitlines()[-1].strip()}") from None
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p_ = sub.add_parser("request", help="ask a running deployment for one grasp",
                         description="Send a GraspRequest to the coordinator and print the result. Exit 0 on a "
@@ -84,6 +107,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "(default tcp/127.0.0.1:7447)")
     p_.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p_.add_argument("--robot", default=None, help="robot name (default: the live adapter's)")
+    p_.add_argument("--workspace", default=None, metavar="LO_X,LO_Y,LO_Z,HI_X,HI_Y,HI_Z",
+                    help="only the scene inside this world box [m] (STAIR 1's rack: 0.1,-0.3,0.1,0.7,0.3,0.6; a "
+                         "value starting with '-' needs --workspace=...)")
     p_.add_argument("--search-mode", default="full", choices=[m.value for m in p.SearchMode])
     p_.add_argument("--timeout", type=float, default=60.0, help="time budget [s]")
     p_.add_argument("--seed", type=int, default=0)

@@ -355,3 +355,14 @@ def test_both_adapters_live_a_captured_stair1_request_is_executed(procs, router)
         assert result.message  # the trial says how it went
         again = client.grasp(strategy="comparative", execute=False, timeout=60.0, robot="stair2")
         assert again.robot == "stair2" and again.outcome.planned
+    # the same from the command line, as the README types it (exit 0 only when held: the reply says how it went)
+    out = subprocess.run(stairgrasp_cmd("request", "--connect", router, "--robot", "stair1", "--workspace",
+                                        "0.1,-0.3,0.1,0.7,0.3,0.6", "--execute", "--json", "--seed", "1"),
+                         capture_output=True, text=True, timeout=300)
+    reply = json.loads(out.stdout)
+    assert reply["robot"] == "stair1" and reply["outcome"]["executed"] is True, out.stderr
+    assert out.returncode == (0 if reply["outcome"]["held"] else 1)
+    for bad in ("0.1,-0.3,0.1", "0.7,0.3,0.6,0.1,-0.3,0.1", "a,b,c,d,e,f"):
+        out = subprocess.run(stairgrasp_cmd("request", "--connect", router, f"--workspace={bad}", "--json"),
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 1 and json.loads(out.stdout)["error"]["code"] == "bad_request", bad
