@@ -194,8 +194,10 @@ class DishwasherWorld:
             return ExecutionResult(True, False, False, "close", "failed at close: the plates closed on nothing"
                                    + (" (the approach stopped at a contact)" if stopped else ""))
         name = self.objects[objects[0]].name
-        if close_at + 1 < q.shape[0]:
-            self._drive(arm[close_at:], times[close_at:], PLATE.travel)
+        if close_at + 1 < q.shape[0]:  # the lift, from where the arm is (short of the close pose if it stopped)
+            lift = arm[close_at:].copy()
+            lift[0] = self.data.ctrl[self.arm_act]
+            self._drive(lift, times[close_at:], PLATE.travel)
         self._wait(HOLD_S)
         lifted = self._up(objects, start)
         if not lifted:
