@@ -37,17 +37,12 @@ def cmd_request(args: argparse.Namespace) -> int:
     from stairgrasp.clients.demo import summary
 
     if not 0 <= args.rehearse <= p.MAX_REHEARSALS:  # refused before connecting
-        message = f"--rehearse must be in [0, {p.MAX_REHEARSALS}] (candidates to rehearse), got {args.rehearse}"
-        print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
-              if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
-        return 1
+        return _refuse(args, f"--rehearse must be in [0, {p.MAX_REHEARSALS}] (candidates to rehearse), got "
+                             f"{args.rehearse}")
     try:
         workspace = _workspace(args.workspace)
     except ValueError as e:  # refused before connecting
-        message = f"--workspace: {e}"
-        print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
-              if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
-        return 1
+        return _refuse(args, f"--workspace: {e}")
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     try:
         client = GraspClient(connect=connect)
@@ -79,6 +74,13 @@ def cmd_request(args: argparse.Namespace) -> int:
     if args.execute and not result.outcome.held:
         return 1
     return 0
+
+
+def _refuse(args: argparse.Namespace, message: str) -> int:
+    """A request refused before connecting: a ``bad_request`` error (JSON on stdout with ``--json``), exit 1."""
+    print(json.dumps({"error": {"code": p.ErrorCode.BAD_REQUEST.value, "stage": None, "message": message}})
+          if args.json else f"no grasp: {message}", file=sys.stdout if args.json else sys.stderr)
+    return 1
 
 
 def _workspace(text: str | None) -> p.Box | None:

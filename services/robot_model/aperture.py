@@ -40,17 +40,6 @@ __all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile",
 PROFILE_STEP = 0.005  # [m] the depth bins of the profile rule
 
 
-def fingers_translate(hand) -> bool:
-    """Whether the hand's fingertips reach equally far along out at every opening (``HandModel``: a parallel
-    gripper, whose plates move straight across). The clearing rules model fingers that curl (the BarrettHand's
-    tips sweep in depth as they close, and close into what lies below them); plates that only slide across
-    meet the object where the collision checks say, so the search takes the most closed collision-free
-    opening for them, with no rule (a rim held between the plates, one of them inside a bowl or a mug, is
-    then a grasp; the rules take every object as filled out to its outline and refuse it)."""
-    reaches = [hand.fingertip_extension(o) for o in hand.opening_steps]
-    return max(reaches) - min(reaches) <= 1e-9
-
-
 def _fingertip_geoms(model: RobotModel) -> list[int]:
     """Positions (into ``hand_geom_ids``) of the distal finger links: the geoms moved by the most flexion joints
     (the BarrettHand's outer links; every finger link of a one-joint finger)."""

@@ -54,9 +54,12 @@ class PlanarWristIK:
         self.lower, self.upper = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
         a1, n0 = axes[0], axes[1]
         self._fwd0 = np.cross(n0, a1)  # joint 1 at 0: where a1 turns under + rotations about n ("forward")
-        self._l1 = elbow - shoulder
-        self._l2 = wrist - elbow
-        self._len1, self._len2 = float(np.linalg.norm(self._l1)), float(np.linalg.norm(self._l2))
+        l1, l2 = elbow - shoulder, wrist - elbow
+        self._len1, self._len2 = float(np.linalg.norm(l1)), float(np.linalg.norm(l2))
+        # the zero pose's angles in its plane, from a1 towards forward: the two links and the palm's out
+        self._alpha1 = float(np.arctan2(l1 @ self._fwd0, l1 @ a1))
+        self._alpha2 = float(np.arctan2(l2 @ self._fwd0, l2 @ a1))
+        self._psi_z0 = float(np.arctan2(z0 @ self._fwd0, z0 @ a1))
 
     @classmethod
     def from_model(cls, ik_model: pin.Model, palm_frame_id: int, lower: np.ndarray,
@@ -145,37 +148,26 @@ class PlanarWristIK:
         seeds = np.clip(np.asarray(q_seeds, dtype=np.float64).reshape(-1, 5), self.lower, self.upper)
         B = P.shape[0]
         a1 = self.axes[0]
-        Wt = P - self.wrist_to_palm * O
+        t = P - self.wrist_to_palm * O - self.shoulder  # shoulder to the wrist target
+        L1, L2 = self._len1, self._len2
+        cos_in = (L1 ** 2 + L2 ** 2 - np.einsum("bi,bi->b", t, t)) / (2 * L1 * L2)  # the elbow's inner angle
+        reach = np.abs(cos_in) <= 1.0 + 1e-12
+        gamma = np.arccos(np.clip(cos_in, -1.0, 1.0))
         Q1 = self._plane_angles(P, O)  # (B, 2)
         cand = np.full((B, 2, 2, 5), np.nan)  # (target, q1 branch, elbow branch, joint)
         for i in range(2):
             q1 = Q1[:, i]
             n = self._normal(q1)  # (B, 3)
             fwd = np.cross(n, a1)  # rotating a1 about n by +t turns it towards fwd
-            in_plane = np.abs(np.einsum("bi,bi->b", O, n)) <= _PLANE_TOL
+            ok = reach & (np.abs(np.einsum("bi,bi->b", O, n)) <= _PLANE_TOL)
             # plane angles, measured from a1 towards fwd (joint 1 turns the zero-pose links with the plane)
-            m0 = self._fwd0
-
-            def angle(v_a1: np.ndarray, v_fwd: np.ndarray) -> np.ndarray:
-                return np.arctan2(v_fwd, v_a1)
-
-            t = Wt - self.shoulder
-            psi_t = angle(t @ a1, np.einsum("bi,bi->b", t, fwd))
-            D = np.linalg.norm(t, axis=1)
-            alpha1 = float(np.arctan2(self._l1 @ m0, self._l1 @ a1))
-            alpha2 = float(np.arctan2(self._l2 @ m0, self._l2 @ a1))
-            psi_z0 = float(np.arctan2(self.z0 @ m0, self.z0 @ a1))
-            L1, L2 = self._len1, self._len2
-            cos_in = (L1 ** 2 + L2 ** 2 - D ** 2) / (2 * L1 * L2)  # the elbow's inner angle
-            reach = np.abs(cos_in) <= 1.0 + 1e-12
-            gamma = np.arccos(np.clip(cos_in, -1.0, 1.0))
-            psi_d = angle(O @ a1, np.einsum("bi,bi->b", O, fwd))
+            psi_t = np.arctan2(np.einsum("bi,bi->b", t, fwd), t @ a1)
+            psi_d = np.arctan2(np.einsum("bi,bi->b", O, fwd), O @ a1)
             for e, sign in enumerate((1.0, -1.0)):
                 beta = sign * (np.pi - gamma)  # link 2's angle relative to link 1
-                q3 = beta + alpha1 - alpha2
-                q2 = psi_t - alpha1 - np.arctan2(L2 * np.sin(beta), L1 + L2 * np.cos(beta))
-                q4 = psi_d - psi_z0 - q2 - q3
-                ok = in_plane & reach
+                q3 = beta + self._alpha1 - self._alpha2
+                q2 = psi_t - self._alpha1 - np.arctan2(L2 * np.sin(beta), L1 + L2 * np.cos(beta))
+                q4 = psi_d - self._psi_z0 - q2 - q3
                 cand[ok, i, e] = np.stack((q1, q2, q3, q4, seeds[:, 4]), axis=1)[ok]
         # each angle by 2 pi into its limits, nearest the seed; then the nearest solution
         offsets = np.array([0.0, -2 * np.pi, 2 * np.pi, -4 * np.pi, 4 * np.pi])

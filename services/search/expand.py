@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel, solve_ik, solve_ik_batch
-from stairgrasp.services.robot_model.aperture import clearing_starts, fingers_translate
+from stairgrasp.services.robot_model.aperture import clearing_starts
 from stairgrasp.services.robot_model.candidate import CandidateBatch, Funnel
 from stairgrasp.services.robot_model.threads import in_background
 from stairgrasp.services.robot_model.voxels import VoxelGrid, octree_cells
@@ -265,10 +265,10 @@ def expand(
         return _clearing_starts(model, points, point_of_row[rows], T_all[rows], segment_ids, cloud, labels, spreads,
                                 table, config)
 
-    # a hand whose fingertips keep their reach at every opening (a parallel gripper's plates move straight
-    # across): no clearing rule, the most closed collision-free opening (``fingers_translate``)
+    # fingertips that keep their reach at every opening (``HandTable.translates``): no clearing rule, the most
+    # closed collision-free opening
     relax: int | None = config.opening_relax
-    if fingers_translate(model.hand):
+    if table.translates:
         starts_of, relax = (lambda rows: np.zeros((rows.size, len(spreads)), dtype=np.int64)), None
     found, start = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
                              spreads, openings, table, standoff, starts_of, relax)

@@ -212,6 +212,12 @@ class HandTable:
         self.bounds = {s: np.array([finger_bounds(model, s, o) if (s, o) in self.entries else (-np.inf, -np.inf)
                                     for o in openings]) for s in spreads}
         self.reaches = np.array([model.hand.fingertip_extension(o) for o in openings])
+        # the fingertips reach equally far at every opening (a parallel gripper's plates slide straight across).
+        # The clearing rules model fingers that curl (the BarrettHand's tips sweep in depth as they close, into
+        # what lies below them) and take every object as filled out to its outline, so they refuse a rim held
+        # between two plates, one inside a bowl or a mug; for sliding plates the search takes the most closed
+        # collision-free opening with no rule
+        self.translates = bool(self.reaches.max() - self.reaches.min() <= 1e-9) if self.reaches.size else False
         # bins down to the deepest a distal link gets at any opening (the reach interpolates; take a margin)
         self.edges = profile_edges(float(self.reaches.max()) + 0.05)
         blocked = np.full((self.edges.size - 1, 2), -np.inf)

@@ -22,7 +22,7 @@ from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from .config import SearchConfig
 from .directions import palm_matches
 from .openings import HandTable, smallest_opening
-from stairgrasp.services.robot_model.aperture import clearing_starts, fingers_translate
+from stairgrasp.services.robot_model.aperture import clearing_starts
 from .result import SearchResult
 
 __all__ = ["configure_poses"]
@@ -98,7 +98,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
             if model.arm_in_collision(q_open, obstacle):
                 continue
             placed = True
-            translate = fingers_translate(hand)  # plates sliding across: the most closed free opening, no rule
+            translate = table.translates  # plates sliding across: the most closed free opening, no rule
             starts = np.zeros(len(hand.spread_names), dtype=np.int64) if translate else clearing_starts(
                 obj, T_palm[None], table, hand.spread_names, hand.grasp_sphere.radius, config.aperture_rule,
                 config.aperture_clearance)[0]
