@@ -14,7 +14,11 @@ out of the hand"):
    ``approach_speed``, and stop at the first contact of the palm or a knuckle with anything; the trial
    reports where the palm was when the hand closed (``TrialResult.T_world_palm_close``) and what stopped it;
 3. close: ``HandController`` closes the fingers with their torque limits and TorqueSwitch breakaway;
-4. lift: the palm moves straight up 15 cm; hold 2 s (fast mode: ``fast_hold_s``) -> ``lifted``;
+4. lift: the palm moves straight up 15 cm and, while the object in the hand still touches the table or its
+   lowest point is less than ``min_clearance`` (5 cm) above it, goes on up in ``lift_step`` (5 cm) steps to at
+   most ``max_lift_height`` (45 cm) ("lifted up into the air, with no support underneath": a ring held by its
+   rim, or a long object held at one end, hangs below the hand); hold 2 s (fast mode: ``fast_hold_s``) ->
+   ``lifted``;
 5. shake: the wrist rolls +-0.3 rad about out while the palm sways +-3 cm sideways at 2 Hz for 1 s, then a
    short settle -> ``held``.
 
@@ -71,6 +75,9 @@ class TrialConfig:
         approach_speed: palm speed on the approach [m/s].
         close_timeout_s: longest the fingers may take to stop [s].
         lift_height, lift_s: palm rise [m] and its duration [s].
+        max_lift_height, lift_step: while the object in the hand is not yet clear of the table (touching it, or
+            less than ``min_clearance`` above it), the lift goes on in steps of ``lift_step`` [m], at the
+            lift's speed, up to ``max_lift_height`` [m] in all.
         hold_s: hold after the lift [s] (full mode); fast_hold_s the same in the fast mode.
         shake_s, shake_hz, shake_roll, shake_sway: shake duration [s], frequency [Hz], wrist roll amplitude
             about out [rad], sideways palm amplitude along world y [m].
@@ -87,6 +94,8 @@ class TrialConfig:
     close_timeout_s: float = 2.0
     lift_height: float = 0.15
     lift_s: float = 1.0
+    max_lift_height: float = 0.45
+    lift_step: float = 0.05
     hold_s: float = 2.0
     fast_hold_s: float = 0.3
     shake_s: float = 1.0
@@ -106,6 +115,10 @@ class TrialConfig:
         require_non_negative(self, ("hold_s", "fast_hold_s", "shake_s", "shake_roll", "shake_sway", "settle_s"),
                              TrialError)
         require_at_least(self, ("control_every",), 1, TrialError)
+        if not self.max_lift_height >= self.lift_height:
+            raise TrialError(f"max_lift_height ({self.max_lift_height}) must be >= lift_height ({self.lift_height})")
+        if not self.lift_step > 0:
+            raise TrialError(f"lift_step must be > 0, got {self.lift_step}")
 
 
 @dataclass(frozen=True)
@@ -414,6 +427,15 @@ class _Trial:
             return k, float(clearance[k])
         return None, float(clearance[by_hand].max()) if by_hand.any() else math.nan
 
+    def hanging(self) -> bool:
+        """An object is in the hand and none of the objects the hand touches is clear of the table yet (each
+        touches the table or hangs less than ``min_clearance`` above it): the lift should go on."""
+        by_hand, on_table = self.contacts()
+        if not by_hand.any():
+            return False
+        clearance = self.w.object_lowest_z() - self.w.table_top_z
+        return not (by_hand & ~on_table & (clearance >= self.cfg.min_clearance)).any()
+
     def fingers_in_contact(self) -> int:
         return sum(s.inner_contact or s.outer_contact for s in self.hand.contact_state(self.m, self.d))
 
@@ -553,6 +575,13 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
     T_low = kin.palm_pose(tr.q_ref)
     up = np.array([0.0, 0.0, cfg.lift_height])
     tr.move_palm(lambda s: _shifted(T_low, _smooth(s) * up), cfg.lift_s, tr.q_ref.copy())
+    risen = cfg.lift_height
+    while risen < cfg.max_lift_height - 1e-9 and tr.hanging():  # on up until clear of the table
+        step = min(cfg.lift_step, cfg.max_lift_height - risen)
+        base = _shifted(T_low, np.array([0.0, 0.0, risen]))
+        tr.move_palm(lambda s, b=base, h=step: _shifted(b, np.array([0.0, 0.0, _smooth(s) * h])),
+                     cfg.lift_s * step / cfg.lift_height, tr.q_ref.copy())
+        risen += step
     tr.hold(cfg.fast_hold_s if fast else cfg.hold_s)
     obj, c_lift = tr.in_hand()
     if obj is None:
