@@ -111,7 +111,7 @@ def test_fast_mode_starts_at_the_pregrasp_and_approaches_along_out(world: SimWor
     q = _grasp_q(world)
     world.reset(seed=0)
     box_before = world.object_positions()[0].copy()
-    cfg = TrialConfig(lift_height=1e-3, fast_hold_s=0.0, shake_s=0.0, close_timeout_s=0.02)
+    cfg = TrialConfig(lift_height=1e-3, max_lift_height=1e-3, fast_hold_s=0.0, shake_s=0.0, close_timeout_s=0.02)
     r = run_trial(world, Grasp(q, "power", 0.5), config=cfg, fast=True)
     # the palm started 10 cm above the grasp (back along out = -z), came straight down, ended at the grasp
     grasp_p = np.array([BOX_XY[0], BOX_XY[1], TABLE_Z + BOX[2] + 0.02])
