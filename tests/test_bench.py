@@ -203,6 +203,60 @@ def test_selection_cv_end_to_end(tmp_path: Path) -> None:
     assert row.endswith("| 85% |")  # the seed's test accuracy beside ours
 
 
+def _probes(result: dict) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "ms"} for r in result["records"]]  # wall times apart
+
+
+def test_ceiling_is_the_same_for_any_jobs_and_its_counts_add_up(tmp_path: Path) -> None:
+    """`bench ceiling`: single's classes and placement on the suite's own seeds; the model's top 5 and the drawn
+    candidates tried, each result counted once; ceiling >= any of top 5 >= top 1 in every trial."""
+    one = _run("ceiling", tmp_path / "one", trials=2, seed=0, jobs=1, params=(("probe", 4),))
+    two = _run("ceiling", tmp_path / "two", trials=2, seed=0, jobs=2, params=(("probe", 4),))
+    assert _probes(one) == _probes(two)
+    assert one["per_class"] == two["per_class"] and one["overall"] == two["overall"]
+    records = one["records"]
+    assert [r["tags"]["class"] for r in records] == [c.name for c in SINGLE_CLASSES[:2]]
+    assert [(r["world_seed"], r["request_seed"]) for r in records] == [trial_seed(0, "ceiling", i)[1:]
+                                                                       for i in range(2)]
+    for r in records:
+        n = r["candidates"]
+        assert n > 0 and r["failure"] is None
+        assert len(r["top"]) == len(r["top_held"]) == min(5, n) and len(r["drawn"]) == len(r["drawn_held"]) == min(4, n)
+        assert r["top_p_good"] == sorted(r["top_p_good"], reverse=True)
+        both = set(r["top"]) & set(r["drawn"])
+        assert r["reused"] == len(both) and r["tried"] == len(r["top"]) + len(r["drawn"]) - len(both)
+        for k in both:  # tried once, counted in both
+            assert r["top_held"][r["top"].index(k)] == r["drawn_held"][r["drawn"].index(k)]
+        assert r["top1_held"] == r["top_held"][0] and r["top5_held"] == any(r["top_held"])
+        assert r["drawn_good"] == sum(r["drawn_held"]) and r["ceiling"] == any(r["top_held"] + r["drawn_held"])
+        assert r["ceiling"] >= r["top5_held"] >= r["top1_held"]
+        assert 0 <= r["unreachable"] <= r["tried"]
+        assert (r["auc"] is None) == (len(set(r["top_held"] + r["drawn_held"])) == 1)
+    overall, groups = one["overall"], one["per_class"].values()
+    for key in ("trials", "top1_held", "top5_held", "ceiling_held", "drawn", "drawn_good", "tried", "auc_scenes"):
+        assert overall[key] == sum(g[key] for g in groups), key
+    assert overall["drawn"] == sum(len(r["drawn"]) for r in records)
+    assert overall["ceiling"] >= overall["top5_rate"] >= overall["top1_rate"]
+    assert overall["regret"] == pytest.approx(overall["ceiling"] - overall["top1_rate"])
+    assert one["success_rate"] == overall["top1_rate"] and one["probe"] == 4
+    assert "| **all** |  | 2 |" in one["markdown"]
+
+
+def test_ceiling_from_the_command_line(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", "ceiling", "--trials", "2",
+                          "--probe", "3", "--json", "ceiling.json"], capture_output=True, text=True, timeout=600,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("## ceiling (2 trials, seed 0, the model's top 5 + 3 drawn a trial")
+    result = json.loads((tmp_path / "ceiling.json").read_text())
+    assert result["suite"] == "ceiling" and result["trials"] == 2 and result["options"]["params"] == [["probe", 3]]
+    assert all(len(r["drawn"]) <= 3 for r in result["records"]) and set(result["per_class"]) == {"ball", "apple"}
+    assert (tmp_path / "bench-results" / "ceiling" / "ceiling.md").read_text() == result["markdown"]
+
+
 def test_options_are_validated() -> None:
     with pytest.raises(ValueError, match="trials"):
         BenchOptions(suite="single", trials=0)

@@ -31,6 +31,7 @@ SUITES: dict[str, str] = {
     "strategies": "stairgrasp.clients.bench.strategies",
     "orthogonal": "stairgrasp.clients.bench.orthogonal",
     "dishwasher": "stairgrasp.clients.bench.dishwasher",
+    "ceiling": "stairgrasp.clients.bench.ceiling",
     # micro-benchmarks: one part of the system at a time, numbers only
     "roundtrip": "stairgrasp.clients.bench.roundtrip",
     "throughput": "stairgrasp.clients.bench.throughput",
