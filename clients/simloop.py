@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["WorldView", "as_grasp", "candidates", "capture", "score_candidates", "stair2_robot", "stratified_order",
-           "try_candidates", "wire_features", "world_candidates"]
+__all__ = ["WorldView", "as_grasp", "candidates", "capture", "score_candidates", "spread_shares", "stair2_robot",
+           "stratified_order", "try_candidates", "wire_features", "world_candidates"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -136,11 +136,14 @@ def stratified_order(point_index: np.ndarray, rng: np.random.Generator) -> np.nd
 
 def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: np.ndarray, hand: Any,
                   contact_normals: bool = False, feature_set: str | None = None,
-                  labels: np.ndarray | None = None) -> np.ndarray:
+                  labels: np.ndarray | None = None, standoffs: np.ndarray | None = None,
+                  spread_share: np.ndarray | None = None) -> np.ndarray:
     """Selection features as the selection service computes them from the wire messages: the cloud (N, 3)
     and the openings (M,) pass through float32, the palm poses (M, 4, 4) through float64, the segment
-    ``labels`` (N,) (used by the ``full`` set's object features) through int32. ``feature_set`` names the set
-    (``seed``, ``seed+cn``, ``full``); None = the 19 with or without the ``contact_normals``. Shape (M, F)."""
+    ``labels`` (N,) (used by the ``full`` set's object features) through int32, the ``standoffs`` (M,) through
+    float32 (the ``rank`` set's grasp features, with the spreads' ``spread_share`` (M,)). ``feature_set`` names
+    the set (``seed``, ``seed+cn``, ``full``, ``rank``); None = the 19 with or without the ``contact_normals``.
+    Shape (M, F)."""
     from stairgrasp.services.robot_model.hand_geometry import HandGeometry
     from stairgrasp.services.selection import CloudIndex, FeatureConfig, compute_features, feature_set_config
 
@@ -149,7 +152,9 @@ def wire_features(cloud_world: np.ndarray, T_world_palm: np.ndarray, openings: n
     return compute_features(CloudIndex(cloud), np.asarray(T_world_palm, np.float64).reshape(-1, 4, 4),
                             HandGeometry.from_hand(hand), config,
                             openings=np.asarray(openings, np.float32).astype(np.float64),
-                            labels=None if labels is None else np.asarray(labels, np.int32))
+                            labels=None if labels is None else np.asarray(labels, np.int32),
+                            standoffs=None if standoffs is None else np.asarray(standoffs, np.float32).astype(np.float64),
+                            spread_share=None if spread_share is None else np.asarray(spread_share, np.float64))
 
 
 def score_candidates(view: WorldView, cands: Sequence[Any], robot: Any, model: Any) -> np.ndarray:
@@ -162,5 +167,16 @@ def score_candidates(view: WorldView, cands: Sequence[Any], robot: Any, model: A
         return np.zeros(0)
     T = np.array([c.T_world_palm for c in cands], dtype=np.float64).reshape(-1, 4, 4)
     X = wire_features(view.cloud, T, np.array([c.opening for c in cands]), robot.hand,
-                      feature_set=model.feature_set, labels=view.perception.point_segment)
+                      feature_set=model.feature_set, labels=view.perception.point_segment,
+                      standoffs=np.array([c.standoff for c in cands]),
+                      spread_share=spread_shares(robot.hand, [c.spread for c in cands]))
     return score(model, X)
+
+
+def spread_shares(hand: Any, spreads: Sequence[str]) -> np.ndarray:
+    """Each spread's index in ``hand.spread_names`` over the last index (0 for a hand with one spread), (M,):
+    the ``rank`` feature set's ``spread_share``, as the selection service computes it from the wire's spread
+    indices."""
+    names = hand.spread_names
+    index = {n: i for i, n in enumerate(names)}
+    return np.array([index[s] for s in spreads], dtype=np.float64) / max(1, len(names) - 1)

@@ -11,6 +11,8 @@ __all__ = ["add_parser", "cmd_train"]
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.what == "data":
+        return _cmd_data(args)
     if args.what == "perception" and args.from_records:
         raise ValueError("--from-records trains the selection model, not perception")
     if args.records_weight < 1:
@@ -42,6 +44,27 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data(args: argparse.Namespace) -> int:
+    """``train data --out DIR``: the ranking model's labelled trials, a shard a scene (``ranking_data.py``)."""
+    from stairgrasp.clients.training.ranking_data import RankingDataConfig, RankingDataError, generate
+
+    if not args.out:
+        raise SystemExit("stairgrasp train data: --out DIR is required (the shards' folder, outside the repository)")
+    try:
+        config = RankingDataConfig(**({} if args.max_trials is None else {"max_trials": args.max_trials}))
+        summaries = generate(Path(args.out), seed=args.seed, n_scenes=args.scenes or 1200, jobs=args.jobs,
+                             config=config, first=args.first)
+    except RankingDataError as e:
+        raise SystemExit(f"stairgrasp train data: {e}") from None
+    trials = sum(s.get("trials", 0) for s in summaries)
+    held = sum(s.get("held", 0) for s in summaries)
+    robust = sum(s.get("robust", 0) for s in summaries)
+    failed = sum(1 for s in summaries if "error" in s)
+    print(f"{len(summaries)} scenes in {args.out}: {trials} labelled trials, {held} held, {robust} robust; "
+          f"{failed} scenes without trials (perception or placement failed)")
+    return 0
+
+
 def _dataset_config(args: argparse.Namespace) -> object:
     from stairgrasp.clients.training.selection_data import DatasetConfig, DatasetError
 
@@ -60,7 +83,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "perception: the grasp-point classifier (synthetic scenes, geometric labels). "
                                    "selection: the candidate-scoring logistic model (labels from simulated "
                                    "grasp trials, 10-fold cross-validation reported).")
-    p.add_argument("what", choices=["perception", "selection"])
+    p.add_argument("what", choices=["perception", "selection", "data"],
+                   help="data: the ranking model's labelled trials at scale, a shard a scene, into --out DIR")
+    p.add_argument("--first", type=int, default=0, metavar="I",
+                   help="data: the first scene index (shards of a run can be made in parts)")
     p.add_argument("--out", metavar="FILE", help="where to write the model (default: the shipped file)")
     p.add_argument("--seed", type=int, default=0, help="the seed; the same seed gives the same file")
     p.add_argument("--scenes", type=int, default=None, help="number of training scenes (default per model)")

@@ -73,12 +73,14 @@ from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 from stairgrasp.services.robot_model.threads import split_rows
 
 from .errors import SelectionError
+from .grasp_features import GRASP_FEATURE_NAMES, grasp_features
 from .object_features import OBJECT_FEATURE_NAMES, object_features
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
     "FEATURE_NAMES",
     "FEATURE_SETS",
+    "GRASP_FEATURE_NAMES",
     "OBJECT_FEATURE_NAMES",
     "CloudIndex",
     "FeatureConfig",
@@ -120,6 +122,8 @@ class FeatureConfig:
         contact_normals: append the three contact-normal features (seed 000 section 5.3.4).
         object_features: append the object features (``object_features.py``: the palm against the target
             segment's centroid, extent and principal axes; they use the cloud's segment labels when given).
+        grasp_features: append the grasp features (``grasp_features.py``: how the closing hand meets the target,
+            the other objects in its way, where on the object the grasp is; after the object features).
         aperture_open: the fingertip aperture at opening 0 [m] (the BarrettHand's 15 cm, docs/training.md),
             linear to 0 at opening 1 (a proxy: the hand model gives no aperture).
         contact_points: points per contact-normal plane (seed 000 section 6.2: "around 10").
@@ -136,6 +140,7 @@ class FeatureConfig:
 
     contact_normals: bool = False
     object_features: bool = False
+    grasp_features: bool = False
     aperture_open: float = 0.15
     contact_points: int = 10
     degenerate_tol: float = 1e-9
@@ -159,16 +164,19 @@ class FeatureConfig:
 def feature_names(config: FeatureConfig = FeatureConfig()) -> tuple[str, ...]:
     """The feature names ``compute_features`` produces under ``config``, in column order."""
     return (FEATURE_NAMES + (CONTACT_NORMAL_NAMES if config.contact_normals else ())
-            + (OBJECT_FEATURE_NAMES if config.object_features else ()))
+            + (OBJECT_FEATURE_NAMES if config.object_features else ())
+            + (GRASP_FEATURE_NAMES if config.grasp_features else ()))
 
 
 FEATURE_SETS: dict[str, dict[str, bool]] = {
-    "seed": {"contact_normals": False, "object_features": False},
-    "seed+cn": {"contact_normals": True, "object_features": False},
-    "full": {"contact_normals": True, "object_features": True},
+    "seed": {"contact_normals": False, "object_features": False, "grasp_features": False},
+    "seed+cn": {"contact_normals": True, "object_features": False, "grasp_features": False},
+    "full": {"contact_normals": True, "object_features": True, "grasp_features": False},
+    "rank": {"contact_normals": True, "object_features": True, "grasp_features": True},
 }
 """Named feature sets a model file declares: ``seed`` = seed 001's 19; ``seed+cn`` = 22 with the contact normals
-(seed 000 section 5.3.4); ``full`` = 22 + the 14 object features (36)."""
+(seed 000 section 5.3.4); ``full`` = 22 + the 14 object features (36); ``rank`` = 36 + the 20 grasp features
+(56, the ranking model's)."""
 
 
 def feature_set_config(name: str, base: FeatureConfig = FeatureConfig()) -> FeatureConfig:
@@ -337,6 +345,8 @@ def compute_features(
     config: FeatureConfig = FeatureConfig(),
     openings: np.ndarray | None = None,
     labels: np.ndarray | None = None,
+    standoffs: np.ndarray | None = None,
+    spread_share: np.ndarray | None = None,
 ) -> np.ndarray:
     """Features of M candidate palm poses over one world-frame cloud.
 
@@ -347,12 +357,14 @@ def compute_features(
         config: feature settings.
         openings: (M,) finger openings in [0, 1] that set each edge region's fingertip extension;
             None = fully open (the maximum extension, seed 000 section 5.3.1).
-        labels: (N,) segment label per cloud point (-1 = support / none), used by the object features only;
-            None = the local stand-in (``object_features.py``).
+        labels: (N,) segment label per cloud point (-1 = support / none), used by the object and grasp features
+            only; None = the local stand-in (``object_features.py``).
+        standoffs: (M,) the candidates' standoffs [m]; spread_share: (M,) their spreads' index over the hand's
+            last index; grasp features only (None: 0).
 
     Returns:
-        (M, F) float64 features, F = 19 (22 with contact normals, + 14 object features), columns as
-        ``feature_names(config)``.
+        (M, F) float64 features, F = 19 (22 with contact normals, + 14 object features, + 20 grasp features),
+        columns as ``feature_names(config)``.
     """
     index = cloud if isinstance(cloud, CloudIndex) else CloudIndex(cloud)
     T = _check_poses(T_world_palm, config.rotation_tol)
@@ -383,9 +395,18 @@ def compute_features(
     if labels is not None and np.asarray(labels).shape != (len(index),):
         raise SelectionError(f"labels must have one entry per cloud point ({len(index)}), "
                              f"got shape {np.asarray(labels).shape}")
-    obj = object_features(index.points, labels, T, openings if openings is not None else np.zeros(m),
-                          grasp.extension, region.radius, config.aperture_open, config.degenerate_tol)
-    return np.concatenate([features, obj], axis=1)
+    opened = openings if openings is not None else np.zeros(m)
+    obj = object_features(index.points, labels, T, opened, grasp.extension, region.radius, config.aperture_open,
+                          config.degenerate_tol)
+    if not config.grasp_features:
+        return np.concatenate([features, obj], axis=1)
+    for name, a in (("standoffs", standoffs), ("spread_share", spread_share)):
+        if a is not None and (np.asarray(a).shape != (m,) or not np.all(np.isfinite(a))):
+            raise SelectionError(f"{name} must be {m} finite numbers, got shape {np.asarray(a).shape}")
+    hand = grasp_features(index.points, labels, T, opened, standoffs, spread_share, grasp.extension, region.radius,
+                          hand_geom.hand_half_height, float(hand_geom.fingertip_extension(0.0)),
+                          config.aperture_open)
+    return np.concatenate([features, obj, hand], axis=1)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from sklearn.preprocessing import StandardScaler
 from .calibration import brier_score
 from .errors import SelectionError
 from .features import FEATURE_NAMES, FEATURE_SETS, FeatureConfig, feature_set_config
+from .trees import TREES_FORMAT, TreeModel, save_tree_model, score_trees, tree_model_from_dict
 
 __all__ = [
     "MODEL_FORMAT",
@@ -324,8 +325,11 @@ def cross_validate(
     )
 
 
-def score(model: SelectionModel, X: np.ndarray) -> np.ndarray:
-    """P(good) (M,) for features X (M, F) in the model's column order."""
+def score(model: SelectionModel | TreeModel, X: np.ndarray) -> np.ndarray:
+    """P(good) (M,) for features X (M, F) in the model's column order (a logistic model or a tree ensemble,
+    ``trees.py``)."""
+    if isinstance(model, TreeModel):
+        return score_trees(model, X)
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[1] != len(model.feature_names):
         raise SelectionError(f"X must have shape (M, {len(model.feature_names)}), got {X.shape}")
@@ -337,26 +341,30 @@ def _canonical(content: dict) -> bytes:
     return json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
-def save_model(model: SelectionModel, path: str | Path) -> str:
+def save_model(model: SelectionModel | TreeModel, path: str | Path) -> str:
     """Write the model as JSON with ``sha256`` of its canonical content; returns the digest."""
+    if isinstance(model, TreeModel):
+        return save_tree_model(model, path)
     content = model.to_dict()
     digest = hashlib.sha256(_canonical(content)).hexdigest()
     Path(path).write_text(json.dumps({**content, "sha256": digest}, indent=2, sort_keys=True) + "\n")
     return digest
 
 
-def load_model(path: str | Path) -> SelectionModel:
-    """Read a model file, checking its format, version and checksum."""
+def load_model(path: str | Path) -> SelectionModel | TreeModel:
+    """Read a model file (a logistic model or a tree ensemble, ``trees.py``), checking its format, version and
+    checksum. Plain JSON only: nothing is unpickled."""
     try:
         data = json.loads(Path(path).read_text())
     except (OSError, ValueError, RecursionError) as e:  # unreadable, not UTF-8, not JSON, nested too deeply
         raise SelectionError(f"cannot read selection model {path}: {e}") from e
     if not isinstance(data, dict):
         raise SelectionError(f"selection model {path} must hold a JSON object")
-    if data.get("format") != MODEL_FORMAT or data.get("version") not in _READABLE_VERSIONS:
+    is_trees = data.get("format") == TREES_FORMAT
+    if not is_trees and (data.get("format") != MODEL_FORMAT or data.get("version") not in _READABLE_VERSIONS):
         raise SelectionError(
             f"selection model {path} is format {data.get('format')!r} version {data.get('version')!r}; "
-            f"this code reads {MODEL_FORMAT!r} versions {_READABLE_VERSIONS}")
+            f"this code reads {MODEL_FORMAT!r} versions {_READABLE_VERSIONS} and {TREES_FORMAT!r}")
     stored = data.pop("sha256", None)
     try:
         digest = hashlib.sha256(_canonical(data)).hexdigest()
@@ -364,6 +372,8 @@ def load_model(path: str | Path) -> SelectionModel:
         raise SelectionError(f"selection model {path} is malformed: {e}") from e
     if stored != digest:
         raise SelectionError(f"selection model {path} fails its sha256 check (edited or corrupt)")
+    if is_trees:
+        return tree_model_from_dict(data, f"selection model {path}")
     try:
         return SelectionModel(
             feature_names=tuple(str(n) for n in data["feature_names"]),

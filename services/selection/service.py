@@ -107,8 +107,11 @@ class SelectionHandler:
         T[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # palm down over the points
         T[:, :3, 3] = [[0.6, 0.0, 0.86], [0.61, 0.01, 0.86]]
         geom = HandGeometry(Sphere(0.05, 0.05), Sphere(0.10, 0.10), 0.01, 0.10, 0.05)  # BarrettHand-like sizes
-        compute_features(CloudIndex(cloud), T, geom, self.features, openings=np.array([0.2, 0.4]),
-                         labels=np.zeros(len(cloud), np.int32))
+        for m in (self._default, *self.by_hand.values()):
+            X = compute_features(CloudIndex(cloud), T, geom, m.features, openings=np.array([0.2, 0.4]),
+                                 labels=np.zeros(len(cloud), np.int32), standoffs=np.zeros(2),
+                                 spread_share=np.zeros(2))
+            score(m.model, X)
         return (time.perf_counter() - t0) * 1e3
 
     def score(self, request: p.ScoreRequest, ctx: CallContext) -> p.Scores:
@@ -125,7 +128,9 @@ class SelectionHandler:
         geom = HandGeometry.from_hand(robot.hand)
         X = compute_features(CloudIndex(np.asarray(request.cloud.points, np.float64)), np.asarray(c.T_world_palm),
                              geom, chosen.features, openings=np.asarray(c.opening, np.float64),
-                             labels=None if request.labels is None else np.asarray(request.labels))
+                             labels=None if request.labels is None else np.asarray(request.labels),
+                             standoffs=np.asarray(c.standoff, np.float64),
+                             spread_share=_spread_shares(robot.hand.spread_names, c.spreads, c.spread))
         p_good = np.clip(score(chosen.model, X), 0.0, 1.0)
         sent = p_good.astype(np.float32)
         order = ranking_by_score(sent)  # the order of the scores as sent: the argsort a receiver would compute
@@ -149,6 +154,19 @@ class SelectionHandler:
 
 
 TOP_HANDS = 5  # the best candidates drawn as hands in a request's recording
+
+
+def _spread_shares(hand_spreads: tuple[str, ...], wire_spreads: list[str], index: np.ndarray) -> np.ndarray:
+    """(M,) each candidate's spread (``index`` into the request's ``wire_spreads`` names) as its index among the
+    hand's spreads over the last index: the grasp features' ``spread_share`` (``grasp_features.py``). A spread
+    name the hand does not have is a ``bad_request``."""
+    position = {n: i for i, n in enumerate(hand_spreads)}
+    unknown = [n for n in wire_spreads if n not in position]
+    if unknown:
+        raise p.ProtocolError(p.ErrorCode.BAD_REQUEST,
+                              f"spreads {unknown} are not the robot hand's {list(hand_spreads)}", stage="selection")
+    share = np.array([position[n] for n in wire_spreads], dtype=np.float64) / max(1, len(hand_spreads) - 1)
+    return share[np.asarray(index, dtype=np.int64)] if len(share) else np.zeros(len(index))
 
 
 def _log_top_hands(ctx: CallContext, T_world_palm: np.ndarray, p_good: np.ndarray, top: np.ndarray,

@@ -1,0 +1,328 @@
+"""The ranking model: gradient-boosted trees fitted on the ranking data's shards, judged as a ranker.
+
+Issue #28 item 4 (docs/training.md "The ranking model"). The server ranks candidates within one request, so the
+model is judged per scene: of the candidates a scene's trials tried, does the model's best one hold (top-1), does
+one of its best five (top-5), how well it orders them (the per-scene AUC); and, as a classifier, accuracy, Brier
+score and the reliability of P(good). Folds are grouped by scene (a scene's candidates share its object and
+cloud). The logistic models (``seed``, seed 001's 19 features, and ``full``) are fitted on the same data and
+judged the same way beside it.
+
+Features are recomputed from the shards as the selection service computes them from the wire (the cloud and the
+openings and standoffs through float32, ``simloop.wire_features``), so the features of a model file are those
+the service will compute for it. The model is scikit-learn's ``HistGradientBoostingClassifier`` (log loss)
+frozen into plain data (``services/selection/trees.py``); a Platt map fitted on its out-of-fold raw scores is
+folded in when ``calibrate``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import multiprocessing
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from stairgrasp.clients.training.ranking_data import Shard, load_shard
+
+__all__ = ["RankerConfig", "RankingSet", "evaluate_rankings", "fit_ranker", "load_ranking_set", "ranking_metrics",
+           "train_ranker"]
+
+log = logging.getLogger(__name__)
+LABELS = ("held", "robust")
+
+
+@dataclass(frozen=True)
+class RankerConfig:
+    """The tree ensemble's settings (scikit-learn's names) and what it learns.
+
+    Attributes:
+        label: ``held`` (held at robot.xml's pad friction) or ``robust`` (held at it and at the lower one).
+        max_iter, learning_rate, max_leaf_nodes, min_samples_leaf, l2_regularization, max_depth: the booster's.
+        calibrate: fold a Platt map fitted on out-of-fold raw scores (``folds`` grouped folds) into the file.
+    """
+
+    label: str = "robust"
+    max_iter: int = 300
+    learning_rate: float = 0.05
+    max_leaf_nodes: int = 31
+    min_samples_leaf: int = 40
+    l2_regularization: float = 1.0
+    max_depth: int | None = 8
+    calibrate: bool = True
+    folds: int = 5
+
+    def __post_init__(self) -> None:
+        if self.label not in LABELS:
+            raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
+        if self.max_iter < 1 or self.folds < 2 or not 0 < self.learning_rate <= 1:
+            raise ValueError(f"need max_iter >= 1, folds >= 2, learning_rate in (0, 1]: {self}")
+
+
+@dataclass(frozen=True, eq=False)
+class RankingSet:
+    """Labelled candidates of many scenes, features recomputed (module docstring).
+
+    Attributes:
+        X: (n, F) features of ``feature_set``; held, robust: (n,) 0/1 labels; scene: (n,) the scene index;
+        cls: (n,) the scene's class (``clutter`` for several objects); feature_names: the F columns.
+        summaries: per scene the shard's summary.
+    """
+
+    X: np.ndarray
+    held: np.ndarray
+    robust: np.ndarray
+    scene: np.ndarray
+    cls: np.ndarray
+    feature_names: tuple[str, ...]
+    feature_set: str
+    summaries: list[dict[str, Any]] = field(default_factory=list)
+
+    def label(self, name: str) -> np.ndarray:
+        return self.held if name == "held" else self.robust
+
+    def subset(self, rows: np.ndarray) -> RankingSet:
+        return RankingSet(self.X[rows], self.held[rows], self.robust[rows], self.scene[rows], self.cls[rows],
+                          self.feature_names, self.feature_set, self.summaries)
+
+
+def shard_features(shard: Shard, feature_set: str = "rank") -> np.ndarray:
+    """The ``feature_set`` features of a shard's candidates as the selection service computes them (module
+    docstring). Shape (k, F)."""
+    from stairgrasp.clients.simloop import spread_shares, stair2_robot, wire_features
+
+    hand = stair2_robot().hand
+    return wire_features(shard.cloud, shard.T_world_palm, shard.opening, hand, feature_set=feature_set,
+                         labels=shard.point_segment, standoffs=shard.standoff,
+                         spread_share=spread_shares(hand, [str(s) for s in shard.spread]))
+
+
+def _shard_job(args: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    path, feature_set = args
+    shard = load_shard(Path(path))
+    keep = shard.labelled
+    X = shard_features(shard, feature_set)[keep] if keep.any() else np.zeros((0, 0))
+    robust = np.where(shard.robust[keep] < 0, 0, shard.robust[keep])  # not held: no robustness trial, not robust
+    return X, shard.held[keep].astype(np.int64), robust.astype(np.int64), shard.summary
+
+
+def load_ranking_set(directory: Path, feature_set: str = "rank", jobs: int = 1,
+                     scenes: range | None = None) -> RankingSet:
+    """The labelled candidates of the shards in ``directory`` (those of ``scenes`` when given), features
+    recomputed (``jobs`` processes)."""
+    from stairgrasp.services.selection import feature_names, feature_set_config
+
+    paths = sorted(Path(directory).glob("shard_*.npz"))
+    if scenes is not None:
+        wanted = {f"shard_{i:05d}.npz" for i in scenes}
+        paths = [p for p in paths if p.name in wanted]
+    if not paths:
+        raise ValueError(f"{directory}: no ranking shards")
+    tasks = [(str(p), feature_set) for p in paths]
+    if jobs == 1:
+        parts = [_shard_job(t) for t in tasks]
+    else:
+        with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+            parts = pool.map(_shard_job, tasks, chunksize=8)
+    names = feature_names(feature_set_config(feature_set))
+    rows = [p for p in parts if len(p[1])]
+    sizes = [len(p[1]) for p in rows]
+    return RankingSet(
+        X=np.concatenate([p[0] for p in rows]).reshape(-1, len(names)),
+        held=np.concatenate([p[1] for p in rows]), robust=np.concatenate([p[2] for p in rows]),
+        scene=np.repeat([int(p[3]["scene"]) for p in rows], sizes),
+        cls=np.repeat([str(p[3].get("class", "?")) for p in rows], sizes),
+        feature_names=tuple(names), feature_set=feature_set, summaries=[p[3] for p in parts])
+
+
+def _booster(config: RankerConfig, seed: int) -> Any:
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    return HistGradientBoostingClassifier(
+        max_iter=config.max_iter, learning_rate=config.learning_rate, max_leaf_nodes=config.max_leaf_nodes,
+        min_samples_leaf=config.min_samples_leaf, l2_regularization=config.l2_regularization,
+        max_depth=config.max_depth, early_stopping=False, random_state=seed)
+
+
+def _folds(y: np.ndarray, groups: np.ndarray, folds: int, seed: int):
+    from sklearn.model_selection import StratifiedGroupKFold
+
+    return StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed).split(np.zeros(len(y)), y, groups)
+
+
+def _raw(clf: Any, X: np.ndarray) -> np.ndarray:
+    return clf.decision_function(X)
+
+
+def fit_ranker(data: RankingSet, config: RankerConfig = RankerConfig(), seed: int = 0,
+               metadata: dict | None = None) -> Any:
+    """Fit the ensemble on ``data`` and freeze it (``trees.TreeModel``), with its Platt map when ``calibrate``."""
+    from sklearn.linear_model import LogisticRegression
+
+    from stairgrasp.services.selection import from_sklearn
+
+    y = data.label(config.label)
+    platt, record = (1.0, 0.0), None
+    if config.calibrate:
+        z = np.zeros(len(y))
+        for tr, te in _folds(y, data.scene, config.folds, seed):
+            z[te] = _raw(_booster(config, seed).fit(data.X[tr], y[tr]), data.X[te])
+        fit = LogisticRegression(C=1e6, max_iter=1000).fit(z[:, None], y)
+        platt = (float(fit.coef_[0, 0]), float(fit.intercept_[0]))
+        record = {"method": "platt on out-of-fold raw scores", "folds": config.folds, "grouped": True,
+                  "a": platt[0], "b": platt[1]}
+    clf = _booster(config, seed).fit(data.X, y)
+    return from_sklearn(clf, data.feature_names, data.feature_set, platt, record, metadata)
+
+
+def ranking_metrics(p: np.ndarray, y: np.ndarray, scene: np.ndarray) -> dict[str, Any]:
+    """Per-scene ranking figures and classification figures of scores ``p`` (n,) against labels ``y`` (n,)
+    over scenes ``scene`` (n,): top-1 and top-5 held on scenes with a held candidate (``scenes_with_held``),
+    the mean per-scene AUC (scenes with both labels), the chance top-1 (the held share of those scenes), and
+    accuracy, balanced accuracy, Brier, ECE and the reliability table over all candidates."""
+    from sklearn.metrics import roc_auc_score
+
+    from stairgrasp.services.selection import reliability
+
+    top1, top5, chance, aucs = [], [], [], []
+    for s in np.unique(scene):
+        rows = np.nonzero(scene == s)[0]
+        ys, ps = y[rows], p[rows]
+        if ys.max() == 0:
+            continue
+        order = np.argsort(-ps, kind="stable")
+        top1.append(int(ys[order[0]]))
+        top5.append(int(ys[order[:5]].max()))
+        chance.append(float(ys.mean()))
+        if ys.min() == 0:
+            aucs.append(float(roc_auc_score(ys, ps)))
+    pred = p >= 0.5
+    rel = reliability(p, y)
+    tpr = float(pred[y == 1].mean()) if (y == 1).any() else float("nan")
+    tnr = float((~pred[y == 0]).mean()) if (y == 0).any() else float("nan")
+    return {
+        "scenes": int(len(np.unique(scene))), "scenes_with_held": len(top1),
+        "top1": float(np.mean(top1)) if top1 else float("nan"),
+        "top5": float(np.mean(top5)) if top5 else float("nan"),
+        "top1_chance": float(np.mean(chance)) if chance else float("nan"),
+        "scene_auc": float(np.mean(aucs)) if aucs else float("nan"),
+        "accuracy": float(np.mean(pred == (y == 1))), "balanced_accuracy": 0.5 * (tpr + tnr),
+        "brier": float(np.mean((p - y) ** 2)), "ece": float(rel.ece),
+        "reliability": {"p_mean": [float(v) for v in rel.mean_predicted],
+                        "observed": [float(v) for v in rel.observed], "counts": [int(v) for v in rel.count]},
+    }
+
+
+def _logistic_scores(train: RankingSet, test: RankingSet, label: str, feature_set: str, seed: int) -> np.ndarray:
+    from stairgrasp.services.selection import TrainConfig, feature_names_of, score, train as fit
+
+    cols = [train.feature_names.index(n) for n in feature_names_of(feature_set)]
+    model = fit(train.X[:, cols], train.label(label), seed=seed, feature_names=feature_names_of(feature_set),
+                config=TrainConfig(calibrate=True), feature_set=feature_set, groups=train.scene)
+    return score(model, test.X[:, cols])
+
+
+def evaluate_rankings(data: RankingSet, config: RankerConfig = RankerConfig(), seed: int = 0, folds: int = 10,
+                      holdout: RankingSet | None = None, logistic: tuple[str, ...] = ("seed", "full")
+                      ) -> dict[str, Any]:
+    """Grouped ``folds``-fold cross-validation of the ranker (and the ``logistic`` models) on ``data``, and each
+    fitted on all of ``data`` judged on ``holdout``; figures per model: ``ranking_metrics`` against ``held``
+    (what the bench counts) and against the model's own label, and per class top-1."""
+    from stairgrasp.services.selection import score
+
+    y = data.label(config.label)
+    oof = {"trees": np.zeros(len(y)), **{k: np.zeros(len(y)) for k in logistic}}
+    for tr, te in _folds(y, data.scene, folds, seed):
+        train, test = data.subset(tr), data.subset(te)
+        inner = RankerConfig(**{**asdict(config), "calibrate": False})
+        oof["trees"][te] = score(fit_ranker(train, inner, seed), test.X)
+        for k in logistic:
+            oof[k][te] = _logistic_scores(train, test, config.label, k, seed)
+    report: dict[str, Any] = {"folds": folds, "label": config.label, "cv": {}, "holdout": {}}
+    for name, p in oof.items():
+        report["cv"][name] = {"held": ranking_metrics(p, data.held, data.scene),
+                              config.label: ranking_metrics(p, y, data.scene),
+                              "per_class_top1": _per_class(p, data)}
+    if holdout is not None and len(holdout.held):
+        scores = {"trees": score(fit_ranker(data, config, seed), holdout.X),
+                  **{k: _logistic_scores(data, holdout, config.label, k, seed) for k in logistic}}
+        for name, p in scores.items():
+            report["holdout"][name] = {"held": ranking_metrics(p, holdout.held, holdout.scene),
+                                       config.label: ranking_metrics(p, holdout.label(config.label), holdout.scene),
+                                       "per_class_top1": _per_class(p, holdout)}
+    return report
+
+
+def _per_class(p: np.ndarray, data: RankingSet) -> dict[str, dict[str, float]]:
+    out = {}
+    for c in np.unique(data.cls):
+        rows = data.cls == c
+        m = ranking_metrics(p[rows], data.held[rows], data.scene[rows])
+        out[str(c)] = {"top1": m["top1"], "scenes_with_held": m["scenes_with_held"], "scenes": m["scenes"]}
+    return out
+
+
+def _data_digest(data: RankingSet) -> str:
+    h = hashlib.sha256()
+    for a in (data.X.astype(np.float32), data.held, data.robust, data.scene):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config: RankerConfig = RankerConfig(),
+                 holdout_share: float = 0.15, folds: int = 10, report: TextIO | None = None,
+                 evaluate: bool = True) -> tuple[Path, dict[str, Any]]:
+    """Fit the ranking model on the shards of ``data_dir`` and write it to ``out``: the last ``holdout_share`` of
+    the scenes (by index) are held out for the report, the model file is then fitted on every scene. Returns
+    (the file, the evaluation)."""
+    from stairgrasp.services.selection import save_model
+
+    data = load_ranking_set(data_dir, jobs=jobs)
+    scenes = np.unique(data.scene)
+    cut = scenes[int(round(len(scenes) * (1.0 - holdout_share)))] if holdout_share > 0 else scenes[-1] + 1
+    fit_rows, held_rows = np.nonzero(data.scene < cut)[0], np.nonzero(data.scene >= cut)[0]
+    evaluation = evaluate_rankings(data.subset(fit_rows), config, seed, folds, data.subset(held_rows)) if evaluate \
+        else {}
+    meta = {
+        "trained_on": {"data": str(Path(data_dir).name), "scenes": int(len(scenes)), "candidates": int(len(data.held)),
+                       "held": int(data.held.sum()), "robust": int(data.robust.sum()), "digest": _data_digest(data),
+                       "seed": int(seed), "holdout_from_scene": int(cut)},
+        "config": asdict(config),
+        "evaluation": _compact(evaluation),
+        "rebuild": "stairgrasp train data --out DIR --jobs 2 && stairgrasp train ranker --data DIR --jobs 2",
+    }
+    model = fit_ranker(data, config, seed, meta)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_model(model, out)
+    if report is not None:
+        _print_report(evaluation, data, report)
+    return out, evaluation
+
+
+def _compact(evaluation: dict[str, Any]) -> dict[str, Any]:
+    """The evaluation without the reliability tables (for a model file's metadata)."""
+    def strip(d: Any) -> Any:
+        if isinstance(d, dict):
+            return {k: strip(v) for k, v in d.items() if k != "reliability"}
+        if isinstance(d, float):
+            return round(d, 4) if np.isfinite(d) else None
+        return d
+    return strip(evaluation)
+
+
+def _print_report(evaluation: dict[str, Any], data: RankingSet, out: TextIO) -> None:
+    print(f"ranking data: {len(np.unique(data.scene))} scenes, {len(data.held)} labelled trials, "
+          f"{int(data.held.sum())} held, {int(data.robust.sum())} robust", file=out)
+    if not evaluation:
+        return
+    print("| model | where | top-1 held | top-5 held | chance | scene AUC | accuracy | balanced | Brier | ECE |",
+          file=out)
+    print("|---|---|---|---|---|---|---|---|---|---|", file=out)
+    for where in ("cv", "holdout"):
+        for name, m in evaluation.get(where, {}).items():
+            h = m["held"]
+            print(f"| {name} | {where} | {h['top1']:.1%} | {h['top5']:.1%} | {h['top1_chance']:.1%} | "
+                  f"{h['scene_auc']:.3f} | {h['accuracy']:.1%} | {h['balanced_accuracy']:.1%} | {h['brier']:.3f} | "
+                  f"{h['ece']:.3f} |", file=out)
