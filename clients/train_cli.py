@@ -13,6 +13,8 @@ __all__ = ["add_parser", "cmd_train"]
 def cmd_train(args: argparse.Namespace) -> int:
     if args.what == "data":
         return _cmd_data(args)
+    if args.what == "ranker":
+        return _cmd_ranker(args)
     if args.what == "perception" and args.from_records:
         raise ValueError("--from-records trains the selection model, not perception")
     if args.records_weight < 1:
@@ -65,6 +67,25 @@ def _cmd_data(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ranker(args: argparse.Namespace) -> int:
+    """``train ranker --data DIR``: the tree ensemble from the shards (``ranker.py``), to the shipped file by
+    default, with its held-out set beside it and the logistic ``seed`` model (``seed.json``)."""
+    from stairgrasp.clients.training.ranker import RankerConfig, train_ranker
+    from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
+
+    if not args.data:
+        raise SystemExit("stairgrasp train ranker: --data DIR is required (the shards of 'stairgrasp train data')")
+    out = Path(args.out) if args.out else SHIPPED_MODEL_PATH
+    try:
+        config = RankerConfig(label=args.label)
+        path, _ = train_ranker(Path(args.data), out, seed=args.seed, jobs=args.jobs, config=config,
+                               report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None)
+    except ValueError as e:
+        raise SystemExit(f"stairgrasp train ranker: {e}") from None
+    print(f"wrote {path} (sha256 {hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]})")
+    return 0
+
+
 def _dataset_config(args: argparse.Namespace) -> object:
     from stairgrasp.clients.training.selection_data import DatasetConfig, DatasetError
 
@@ -83,8 +104,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "perception: the grasp-point classifier (synthetic scenes, geometric labels). "
                                    "selection: the candidate-scoring logistic model (labels from simulated "
                                    "grasp trials, 10-fold cross-validation reported).")
-    p.add_argument("what", choices=["perception", "selection", "data"],
-                   help="data: the ranking model's labelled trials at scale, a shard a scene, into --out DIR")
+    p.add_argument("what", choices=["perception", "selection", "data", "ranker"],
+                   help="data: the ranking model's labelled trials at scale, a shard a scene, into --out DIR; "
+                        "ranker: the shipped ranking model (gradient-boosted trees as JSON) from --data DIR")
+    p.add_argument("--label", choices=["held", "robust"], default="robust",
+                   help="ranker: learn 'held' (at the hand's pad friction) or 'robust' (held at it and at 0.5)")
     p.add_argument("--first", type=int, default=0, metavar="I",
                    help="data: the first scene index (shards of a run can be made in parts)")
     p.add_argument("--out", metavar="FILE", help="where to write the model (default: the shipped file)")

@@ -25,7 +25,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from stairgrasp.clients.training.ranking_data import Shard, load_shard
+from stairgrasp.clients.training.ranking_data import RANKING_STREAM, Shard, load_shard
+from stairgrasp.clients.training.selection import default_holdout_path
 
 __all__ = ["RankerConfig", "RankingSet", "evaluate_rankings", "fit_ranker", "load_ranking_set", "ranking_metrics",
            "train_ranker"]
@@ -273,32 +274,68 @@ def _data_digest(data: RankingSet) -> str:
 
 def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config: RankerConfig = RankerConfig(),
                  holdout_share: float = 0.15, folds: int = 10, report: TextIO | None = None,
-                 evaluate: bool = True) -> tuple[Path, dict[str, Any]]:
-    """Fit the ranking model on the shards of ``data_dir`` and write it to ``out``: the last ``holdout_share`` of
-    the scenes (by index) are held out for the report, the model file is then fitted on every scene. Returns
-    (the file, the evaluation)."""
-    from stairgrasp.services.selection import save_model
+                 evaluate: bool = True, seed_model: Path | None = None,
+                 holdout_scenes: int = 24) -> tuple[Path, dict[str, Any]]:
+    """Fit the ranking model on the shards of ``data_dir`` and write it to ``out``. The last ``holdout_share`` of
+    the scenes (by index) are held out: never fitted on, they judge the model (``evaluate_rankings``, beside
+    the logistic models), and the first ``holdout_scenes`` of them are written beside the model
+    (``selection.default_holdout_path``: features, labels, scenes) for the tests. With ``seed_model``, seed 001's
+    19-feature logistic model fitted on the same scenes is written there too. Returns (the file, the
+    evaluation)."""
+    from stairgrasp.services.selection import TrainConfig, feature_names_of, save_model, train
 
     data = load_ranking_set(data_dir, jobs=jobs)
     scenes = np.unique(data.scene)
     cut = scenes[int(round(len(scenes) * (1.0 - holdout_share)))] if holdout_share > 0 else scenes[-1] + 1
-    fit_rows, held_rows = np.nonzero(data.scene < cut)[0], np.nonzero(data.scene >= cut)[0]
-    evaluation = evaluate_rankings(data.subset(fit_rows), config, seed, folds, data.subset(held_rows)) if evaluate \
-        else {}
+    fit_set, held_set = data.subset(np.nonzero(data.scene < cut)[0]), data.subset(np.nonzero(data.scene >= cut)[0])
+    evaluation = evaluate_rankings(fit_set, config, seed, folds, held_set) if evaluate else {}
     meta = {
-        "trained_on": {"data": str(Path(data_dir).name), "scenes": int(len(scenes)), "candidates": int(len(data.held)),
-                       "held": int(data.held.sum()), "robust": int(data.robust.sum()), "digest": _data_digest(data),
-                       "seed": int(seed), "holdout_from_scene": int(cut)},
+        "robot": "stair2", "hand": _stair2_hand(),
+        "trained_on": {"data": str(Path(data_dir).name), "scenes": int(len(np.unique(fit_set.scene))),
+                       "candidates": int(len(fit_set.held)), "held": int(fit_set.held.sum()),
+                       "robust": int(fit_set.robust.sum()), "digest": _data_digest(fit_set), "seed": int(seed),
+                       "holdout_from_scene": int(cut), "holdout_scenes": int(len(np.unique(held_set.scene)))},
         "config": asdict(config),
         "evaluation": _compact(evaluation),
         "rebuild": "stairgrasp train data --out DIR --jobs 2 && stairgrasp train ranker --data DIR --jobs 2",
     }
-    model = fit_ranker(data, config, seed, meta)
+    model = fit_ranker(fit_set, config, seed, meta)
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_model(model, out)
+    digest = save_model(model, out)
+    if len(held_set.held):
+        _save_holdout(default_holdout_path(out), held_set, holdout_scenes, digest, config.label)
+    if seed_model is not None:
+        cols = [fit_set.feature_names.index(n) for n in feature_names_of("seed")]
+        seed_meta = {**meta, "evaluation": None, "config": {"label": config.label, "logistic": "calibrated"}}
+        save_model(train(fit_set.X[:, cols], fit_set.label(config.label), seed=seed,
+                         feature_names=feature_names_of("seed"), config=TrainConfig(calibrate=True),
+                         feature_set="seed", metadata=seed_meta, groups=fit_set.scene), seed_model)
     if report is not None:
         _print_report(evaluation, data, report)
     return out, evaluation
+
+
+def _stair2_hand() -> str:
+    from stairgrasp.clients.simloop import stair2_robot
+
+    return str(stair2_robot().hand.name)
+
+
+def _save_holdout(path: Path, held: RankingSet, n_scenes: int, model_sha256: str, label: str) -> None:
+    """The first ``n_scenes`` held-out scenes' features (6 significant digits), labels (``label``; ``held``
+    too), classes and scenes as JSON, in ``selection.save_holdout``'s format."""
+    import json
+
+    from stairgrasp.clients.training.selection import HOLDOUT_FORMAT
+
+    keep = np.isin(held.scene, np.unique(held.scene)[:n_scenes])
+    part = held.subset(np.nonzero(keep)[0])
+    doc = {"format": HOLDOUT_FORMAT, "version": 2, "model_sha256": model_sha256, "feature_set": part.feature_set,
+           "seed": int(held.summaries[0].get("seed", 0)) if held.summaries else 0, "stream": RANKING_STREAM,
+           "n_scenes": int(len(np.unique(part.scene))), "feature_names": list(part.feature_names), "label": label,
+           "X": [[float(f"{v:.6g}") for v in row] for row in part.X], "y": part.label(label).tolist(),
+           "held": part.held.tolist(), "classes": part.cls.tolist(), "scenes": part.scene.tolist()}
+    Path(path).write_text(json.dumps(doc, separators=(",", ":")) + "\n")
 
 
 def _compact(evaluation: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,87 @@
+"""The ranking data (``clients/training/ranking_data.py``): shards that hold what a feature needs, the same for
+any number of jobs, resumable, refused when of another configuration or malformed; and the ranker fitted on
+them (``clients/training/ranker.py``) judged per scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stairgrasp.clients.training.ranking_data import (FAILURES, RankingDataConfig, RankingDataError, generate,
+                                                      load_shard, load_shards, ranking_scene, shard_path)
+
+SEED = 3
+TINY = RankingDataConfig(max_trials=3, max_attempts=6, give_up_after=3)
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    one = tmp_path_factory.mktemp("one")
+    two = tmp_path_factory.mktemp("two")
+    generate(one, seed=SEED, n_scenes=2, jobs=1, config=TINY, first=6)  # scenes 6 (an L) and 7 (clutter)
+    generate(two, seed=SEED, n_scenes=2, jobs=2, config=TINY, first=6)
+    return one, two
+
+
+def test_shards_are_the_same_for_any_jobs_and_hold_what_features_need(shards) -> None:
+    one, two = shards
+    a, b = load_shards(one), load_shards(two)
+    assert [s.summary["scene"] for s in a] == [6, 7]
+    for x, y in zip(a, b):
+        assert x.summary == y.summary
+        for name in ("cloud", "point_segment", "T_world_palm", "q", "opening", "held", "robust", "X_full"):
+            np.testing.assert_array_equal(getattr(x, name), getattr(y, name))
+    s = a[0]
+    assert len(s.cloud) == len(s.point_segment) > 1000 and s.plane.shape == (4,)
+    assert 0 < len(s.held) <= TINY.max_attempts and s.labelled.sum() <= TINY.max_trials
+    assert np.all(s.robust[s.held == 0] == -1)  # the robustness trial runs for held candidates only
+    assert np.all(np.isin(s.robust[s.held == 1], (0, 1)))
+    assert set(FAILURES[f] for f in s.failure[s.held == 0]) <= {"pregrasp", "close", "lift", "shake"}
+    assert a[1].summary["class"] == "clutter" and len(a[1].summary["classes"]) >= 2
+
+
+def test_the_features_recomputed_from_a_shard_are_the_services(shards) -> None:
+    from stairgrasp.clients.training.ranker import shard_features
+
+    s = load_shards(shards[0])[0]
+    X = shard_features(s, "rank")
+    assert X.shape == (len(s.held), 56)
+    np.testing.assert_allclose(X[:, :36], s.X_full, atol=1e-6)  # the full set as computed at generation
+
+
+def test_generation_resumes_and_refuses_another_configuration(shards, tmp_path) -> None:
+    one, _ = shards
+    before = shard_path(one, 6).stat().st_mtime_ns
+    generate(one, seed=SEED, n_scenes=2, jobs=1, config=TINY, first=6)  # nothing to do: both shards are there
+    assert shard_path(one, 6).stat().st_mtime_ns == before
+    with pytest.raises(RankingDataError, match="another seed or configuration"):
+        generate(one, seed=SEED, n_scenes=1, jobs=1, config=RankingDataConfig(max_trials=4, max_attempts=6,
+                                                                              give_up_after=3), first=6)
+    bad = tmp_path / "shard_00000.npz"
+    bad.write_bytes(b"not a shard")
+    with pytest.raises(RankingDataError, match="not a ranking shard"):
+        load_shard(bad)
+
+
+def test_scenes_are_seeded_and_clutter_fits_the_region() -> None:
+    a, seed_a, classes_a = ranking_scene(SEED, 9)
+    b, seed_b, classes_b = ranking_scene(SEED, 9)
+    assert a == b and seed_a == seed_b and classes_a == classes_b
+    assert len(classes_a) >= 2  # index 9: a clutter scene
+    _, _, single = ranking_scene(SEED, 11)
+    assert single == ["big_box"]  # BROAD_SHAPES[11], the first of the added classes
+    with pytest.raises(RankingDataError):
+        RankingDataConfig(max_trials=0)
+
+
+def test_ranking_metrics_judge_per_scene() -> None:
+    from stairgrasp.clients.training.ranker import ranking_metrics
+
+    scene = np.array([0, 0, 0, 1, 1, 1, 2, 2])
+    y = np.array([0, 1, 0, 1, 0, 0, 0, 0])  # scene 2 has no held candidate: not counted in top-1
+    p = np.array([0.9, 0.8, 0.1, 0.7, 0.2, 0.1, 0.5, 0.4])
+    m = ranking_metrics(p, y, scene)
+    assert m["scenes"] == 3 and m["scenes_with_held"] == 2
+    assert m["top1"] == 0.5 and m["top5"] == 1.0
+    assert m["top1_chance"] == pytest.approx((1 / 3 + 1 / 3) / 2)
+    assert m["scene_auc"] == pytest.approx((0.5 + 1.0) / 2)
