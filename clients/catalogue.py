@@ -7,14 +7,19 @@ draws a new instance of its class and the same seed draws the same one; the shap
 parts) is the adapter's (``adapters/stair2/objects.py``). Lengths in metres, density in kg/m^3. The helmet is
 a hollow shell with a rim, the coil of wire a ring (torus) with an open hole, foam and styrofoam have compliant
 contacts (``FOAM_CONTACT``, ``STYROFOAM_CONTACT``), the U and tri-corner of seed 002 stand upright; objects
-that are still simplified (a cardboard tube as a solid capsule, a gamepad as a box) carry an *effective*
-density: the real object's mass over the shape's volume (``_massive``); friction stays at or below 1.0
-(DESIGN.md).
+that are still simplified (a cardboard tube as a solid capsule, a gamepad as a box, a coil of cord as a solid
+torus) carry an *effective* density: the real object's mass over the shape's volume (``_massive``); friction
+stays at or below 1.0 (DESIGN.md).
 
 - ``SINGLE_CLASSES``: the 13 novel classes of seed 000 Table 6.1 with its sizes (section 6.3: *small* fits in
   the hand, *medium* is about 1.5-3 times the hand, *large* is bigger). The BarrettHand's palm is about
   89 x 110 mm and its fingers reach about 10 cm (ROBOT_FACTS.md), so here small = largest extent <= 0.13 m,
-  medium = 0.16-0.33 m, large = > 0.33 m.
+  medium = 0.16-0.33 m, large = > 0.33 m. The seed took its large objects by their edges ("the edges where
+  grasps can occur were naturally much thicker"), so each large stand-in offers an edge or a width this hand
+  spans (docs/simulation.md "The large objects"): the cardboard tube 7-10 cm across, the soft foam block
+  20-26 cm across its narrow side (the open hand squeezes it), the styrofoam block 15-20 cm across (within
+  the open hand's wrap of a stiff block, about 23 cm), the coil of wire's 5.6-7 cm bundle at its rim (the
+  fingertips wedge under a bundle that thick; the trial lifts a ring hanging from its rim until it is clear).
 - ``CLUTTER_ENVIRONMENTS``: terrain-like (tubes, rocks, blocks) and kitchen-like (plates, bowls, cups) object
   pools of seed 000 Table 6.2, placed close or touching (section 6.4: "more than 5 objects").
 - ``DECLUTTER_LAYOUTS``: ``pile`` and ``packed`` rounds of 5 objects in the style of VGN/GIGA.
@@ -159,7 +164,7 @@ def _arm_link(r: np.random.Generator) -> dict[str, Any]:  # a hollow aluminium l
     return _massive(shape, _u(r, 0.6, 1.0), _u(r, 0.5, 0.7), (0.7, 0.7, 0.75, 1))
 
 
-def _cardboard_tube(r: np.random.Generator) -> dict[str, Any]:  # a poster tube, 0.2-0.35 kg
+def _cardboard_tube(r: np.random.Generator) -> dict[str, Any]:  # a shipping tube 7-10 cm across, 0.2-0.35 kg
     shape = {"type": "capsule", "radius": _u(r, 0.035, 0.05), "length": _u(r, 0.34, 0.42)}
     return _massive(shape, _u(r, 0.2, 0.35), _u(r, 0.6, 0.8), (0.6, 0.45, 0.3, 1))
 
@@ -171,20 +176,28 @@ FOAM_CONTACT = {"solref": [0.08, 1.0], "solimp": [0.9, 0.95, 0.001, 0.5, 2.0]}
 STYROFOAM_CONTACT = {"solref": [0.03, 1.0], "solimp": [0.9, 0.95, 0.001, 0.5, 2.0]}
 
 
-def _foam(r: np.random.Generator) -> dict[str, Any]:  # soft polyurethane foam, 25-40 kg/m^3, compliant
+def _foam(r: np.random.Generator) -> dict[str, Any]:
+    """A soft polyurethane foam block (25-40 kg/m^3, compliant): 34-42 cm long, 20-26 cm across its narrow side,
+    6-12 cm thick, 0.10-0.52 kg; the open hand spans the narrow side and squeezes it."""
     return {**_obj({"type": "box", "size": [_u(r, 0.34, 0.42), _u(r, 0.2, 0.26), _u(r, 0.06, 0.12)]},
                    _u(r, 25, 40), _u(r, 0.8, 1.0), (0.95, 0.85, 0.4, 1)), "contact": FOAM_CONTACT}
 
 
-def _styrofoam(r: np.random.Generator) -> dict[str, Any]:  # expanded polystyrene, 15-30 kg/m^3, stiffly compliant
-    return {**_obj({"type": "box", "size": [_u(r, 0.36, 0.45), _u(r, 0.25, 0.3), _u(r, 0.05, 0.10)]},
+def _styrofoam(r: np.random.Generator) -> dict[str, Any]:
+    """An expanded-polystyrene packing block (15-30 kg/m^3, stiffly compliant): 36-45 cm long, 15-20 cm across
+    its narrow side, 5-10 cm thick, 0.04-0.27 kg. Its narrow side is the edge the hand takes: within the open
+    hand's wrap of a stiff block (about 23 cm; a slab 25-30 cm across, as before, admitted no grasp)."""
+    return {**_obj({"type": "box", "size": [_u(r, 0.36, 0.45), _u(r, 0.15, 0.20), _u(r, 0.05, 0.10)]},
                    _u(r, 15, 30), _u(r, 0.5, 0.7), (0.98, 0.98, 0.98, 1)), "contact": STYROFOAM_CONTACT}
 
 
 def _coil_of_wire(r: np.random.Generator) -> dict[str, Any]:
-    """A coil of cable lying flat: a torus 34-40 cm across, its bundle 4-6 cm thick, 0.8-1.3 kg; the hole is
-    open (a finger can go through it)."""
-    shape = {"type": "ring", "radius": _u(r, 0.17, 0.20), "tube_radius": _u(r, 0.02, 0.03), "segments": 20}
+    """A loosely hand-wound coil of cord lying flat: a torus 34-38 cm across, its bundle 5.6-7 cm thick, 0.8-1.3
+    kg (effective density 230-630 kg/m^3: a cord of about 1.7 t/m^3 filling 15-35% of a loose bundle); the
+    hole is open (a finger can go through it). The bundle at the rim is the edge the hand takes: the
+    fingertips wedge under a bundle this thick (a 4-6 cm one slipped out of most grasps), and held there the
+    ring hangs from the hand, which the trial lifts until the ring is clear of the table."""
+    shape = {"type": "ring", "radius": _u(r, 0.17, 0.19), "tube_radius": _u(r, 0.028, 0.035), "segments": 20}
     return _massive(shape, _u(r, 0.8, 1.3), _u(r, 0.6, 0.8), (0.2, 0.2, 0.2, 1))
 
 
