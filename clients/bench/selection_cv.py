@@ -29,7 +29,10 @@ from .report import pct, write_outputs
 __all__ = ["OPTIONS", "run", "SEED_CV"]
 
 OPTIONS = (SuiteOption("--data", str, "", "keep the generated datasets in this folder and reuse them (as "
-                                          "`train selection --data`); empty: generate every time"),)
+                                          "`train selection --data`); empty: generate every time"),
+           SuiteOption("--ranking-data", str, "", "judge the ranking model instead, on the shards of "
+                                                  "`stairgrasp train data` in this folder (as `train ranker`)"),
+           SuiteOption("--label", str, "robust", "with --ranking-data: the label the models learn (held, robust)"))
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +61,8 @@ def _cv_dict(r: Any) -> dict[str, Any]:
 def run(options: BenchOptions) -> dict[str, Any]:
     import io
 
+    if options.param("ranking_data"):
+        return _run_ranking(options, Path(options.param("ranking_data")))
     from stairgrasp.clients.training.selection import (DEFAULT_N_HOLDOUT, DEFAULT_N_SCENES, HOLDOUT_STREAM,
                                                        dataset, evaluate_models)
     from stairgrasp.clients.training.selection_data import DatasetConfig
@@ -113,6 +118,51 @@ def run(options: BenchOptions) -> dict[str, Any]:
               "models": models, "brier": {k: (v.get("holdout") or {}).get("brier") for k, v in models.items()},
               "holdout_scenes": held.meta["n_scenes"]}
     write_outputs(options, result, per_class, "selection data: share of good labels by class")
+    out = Path(options.out_dir) if options.out_dir else Path("bench-results") / options.suite
+    png = plot_reliability(models, out / "selection-cv-reliability.png")
+    result["files"]["reliability_plot"] = str(png) if png else None
+    return result
+
+
+def _run_ranking(options: BenchOptions, directory: Path) -> dict[str, Any]:
+    """The ranking model on the shards of ``directory``: the scenes split as ``train ranker`` splits them (the
+    last 15% held out), grouped 10-fold CV of the trees and of the logistic ``seed`` and ``full`` models on the
+    rest, each then fitted on it and judged on the held-out scenes (``ranker.evaluate_rankings``): top-1 and
+    top-5 held on scenes with a held candidate, per-scene AUC, accuracy, Brier, ECE, reliability."""
+    from stairgrasp.clients.training.ranker import RankerConfig, evaluate_rankings, load_ranking_set
+
+    data = load_ranking_set(directory, jobs=options.jobs)
+    scenes = np.unique(data.scene)
+    cut = scenes[int(round(len(scenes) * 0.85))]
+    fit_set, held = data.subset(np.nonzero(data.scene < cut)[0]), data.subset(np.nonzero(data.scene >= cut)[0])
+    config = RankerConfig(label=str(options.param("label")))
+    ev = evaluate_rankings(fit_set, config, seed=options.seed, folds=FOLDS, holdout=held)
+    rows = ["| model | where | top-1 held (scenes with one) | top-5 held | chance | scene AUC | accuracy | "
+            "balanced | Brier | ECE |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for where in ("cv", "holdout"):
+        for name, m in ev[where].items():
+            h = m["held"]
+            rows.append(f"| {name} | {where} | {pct(h['top1'])} ({h['scenes_with_held']}) | {pct(h['top5'])} | "
+                        f"{pct(h['top1_chance'])} | {h['scene_auc']:.3f} | {pct(h['accuracy'])} | "
+                        f"{pct(h['balanced_accuracy'])} | {h['brier']:.3f} | {h['ece']:.3f} |")
+    trees = ev["holdout"].get("trees", ev["cv"]["trees"])
+    per_class = {c: {"success_rate": v["top1"], "scenes": v["scenes"], "scenes_with_held": v["scenes_with_held"]}
+                 for c, v in trees["per_class_top1"].items()}
+    md = (f"## selection-cv: the ranking model ({len(scenes)} scenes of {directory.name}, {len(data.held)} labelled "
+          f"trials, {int(data.held.sum())} held, {int(data.robust.sum())} robust; learns '{config.label}'; scenes "
+          f"from {int(cut)} held out)\n\n" + "\n".join(rows)
+          + "\n\nTop-1: of the candidates a scene's trials tried, the model's best one held (over the scenes where one "
+            "did); judged against `held` (what the benchmarks count). CV folds are grouped by scene.\n")
+    models = {name: {"holdout": {"brier": m["held"]["brier"],
+                                 "reliability": {"mean_predicted": m["held"]["reliability"]["p_mean"],
+                                                 "observed": m["held"]["reliability"]["observed"],
+                                                 "count": m["held"]["reliability"]["counts"]}}}
+              for name, m in ev["holdout"].items()}
+    result = {"trials": int(len(scenes)), "samples": int(len(data.held)), "success_rate": trees["held"]["top1"],
+              "lift_rate": None, "per_object": per_class, "per_class": per_class,
+              "latency_ms": {"p50": None, "p90": None}, "markdown": md, "strategy": "comparative",
+              "ranking": ev, "holdout_from_scene": int(cut)}
+    write_outputs(options, result, per_class, "ranking model: held-out top-1 held by class")
     out = Path(options.out_dir) if options.out_dir else Path("bench-results") / options.suite
     png = plot_reliability(models, out / "selection-cv-reliability.png")
     result["files"]["reliability_plot"] = str(png) if png else None
