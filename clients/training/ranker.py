@@ -33,7 +33,6 @@ __all__ = ["RankerConfig", "RankingSet", "evaluate_rankings", "fit_ranker", "loa
 
 log = logging.getLogger(__name__)
 LABELS = ("held", "robust")
-KINDS = ("hgb", "lambdarank")
 
 
 @dataclass(frozen=True)
@@ -42,21 +41,18 @@ class RankerConfig:
 
     Attributes:
         label: ``held`` (held at robot.xml's pad friction) or ``robust`` (held at it and at the lower one).
-        kind: ``hgb`` (scikit-learn's HistGradientBoostingClassifier, log loss over every candidate) or
-            ``lambdarank`` (LightGBM's LambdaRank: a per-scene ranking objective over each scene's candidates,
-            ``pip install lightgbm``; training only, the service reads the frozen trees).
-        max_iter, learning_rate, max_leaf_nodes, min_samples_leaf, l2_regularization, max_depth: the booster's
-            (scikit-learn's names; LightGBM's n_estimators, learning_rate, num_leaves, min_child_samples,
-            reg_lambda, max_depth).
+        max_iter, learning_rate, max_leaf_nodes, min_samples_leaf, l2_regularization, max_depth: scikit-learn's
+            ``HistGradientBoostingClassifier``'s (log loss over every candidate). A per-scene ranking objective
+            (LightGBM's LambdaRank) was measured against it and ranked no better (docs/training.md), so the
+            project keeps to scikit-learn.
         calibrate: fold a Platt map fitted on out-of-fold raw scores (``folds`` grouped folds) into the file.
     """
 
     label: str = "robust"
-    kind: str = "hgb"
-    max_iter: int = 300
+    max_iter: int = 200
     learning_rate: float = 0.05
-    max_leaf_nodes: int = 31
-    min_samples_leaf: int = 40
+    max_leaf_nodes: int = 15
+    min_samples_leaf: int = 100
     l2_regularization: float = 1.0
     max_depth: int | None = 8
     calibrate: bool = True
@@ -65,8 +61,6 @@ class RankerConfig:
     def __post_init__(self) -> None:
         if self.label not in LABELS:
             raise ValueError(f"label must be one of {LABELS}, got {self.label!r}")
-        if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
         if self.max_iter < 1 or self.folds < 2 or not 0 < self.learning_rate <= 1:
             raise ValueError(f"need max_iter >= 1, folds >= 2, learning_rate in (0, 1]: {self}")
 
@@ -147,44 +141,14 @@ def load_ranking_set(directory: Path, feature_set: str = "rank", jobs: int = 1,
         feature_names=tuple(names), feature_set=feature_set, summaries=[p[3] for p in parts])
 
 
-def _fit(config: RankerConfig, seed: int, X: np.ndarray, y: np.ndarray, scene: np.ndarray) -> Any:
-    """The fitted booster of ``config.kind`` on rows X (n, F), labels y (n,), in scene order (``scene`` (n,)
-    sorted: LambdaRank's groups are runs of one scene)."""
-    if config.kind == "hgb":
-        from sklearn.ensemble import HistGradientBoostingClassifier
+def _fit(config: RankerConfig, seed: int, X: np.ndarray, y: np.ndarray) -> Any:
+    """The fitted booster on rows X (n, F) and labels y (n,)."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
 
-        return HistGradientBoostingClassifier(
-            max_iter=config.max_iter, learning_rate=config.learning_rate, max_leaf_nodes=config.max_leaf_nodes,
-            min_samples_leaf=config.min_samples_leaf, l2_regularization=config.l2_regularization,
-            max_depth=config.max_depth, early_stopping=False, random_state=seed).fit(X, y)
-    import lightgbm
-
-    if np.any(np.diff(scene) < 0):
-        raise ValueError("lambdarank needs the rows in scene order")
-    _, sizes = np.unique(scene, return_counts=True)
-    ranker = lightgbm.LGBMRanker(
-        n_estimators=config.max_iter, learning_rate=config.learning_rate, num_leaves=config.max_leaf_nodes,
-        min_child_samples=config.min_samples_leaf, reg_lambda=config.l2_regularization,
-        max_depth=-1 if config.max_depth is None else config.max_depth, random_state=seed, deterministic=True,
-        force_row_wise=True, n_jobs=1, verbose=-1, lambdarank_truncation_level=10)
-    return ranker.fit(X, y, group=sizes)
-
-
-def _raw(fitted: Any, X: np.ndarray) -> np.ndarray:
-    if hasattr(fitted, "decision_function"):
-        return fitted.decision_function(X)
-    return fitted.predict(X, raw_score=True)
-
-
-def _freeze(fitted: Any, data: RankingSet, platt: tuple[float, float], record: dict | None,
-            metadata: dict | None) -> Any:
-    from stairgrasp.services.selection import from_sklearn
-    from stairgrasp.services.selection.trees import from_lightgbm
-
-    if hasattr(fitted, "decision_function"):
-        return from_sklearn(fitted, data.feature_names, data.feature_set, platt, record, metadata)
-    return from_lightgbm(fitted.booster_.dump_model(), data.feature_names, data.feature_set, platt, record,
-                         metadata)
+    return HistGradientBoostingClassifier(
+        max_iter=config.max_iter, learning_rate=config.learning_rate, max_leaf_nodes=config.max_leaf_nodes,
+        min_samples_leaf=config.min_samples_leaf, l2_regularization=config.l2_regularization,
+        max_depth=config.max_depth, early_stopping=False, random_state=seed).fit(X, y)
 
 
 def _folds(y: np.ndarray, groups: np.ndarray, folds: int, seed: int):
@@ -195,22 +159,22 @@ def _folds(y: np.ndarray, groups: np.ndarray, folds: int, seed: int):
 
 def fit_ranker(data: RankingSet, config: RankerConfig = RankerConfig(), seed: int = 0,
                metadata: dict | None = None) -> Any:
-    """Fit the ensemble on ``data`` and freeze it (``trees.TreeModel``), with its Platt map when ``calibrate``
-    (without it a ``lambdarank`` model's P(good) is the sigmoid of a raw score that is no log-odds: it orders,
-    but is not calibrated)."""
+    """Fit the ensemble on ``data`` and freeze it (``trees.TreeModel``), with its Platt map when ``calibrate``."""
     from sklearn.linear_model import LogisticRegression
+
+    from stairgrasp.services.selection import from_sklearn
 
     y = data.label(config.label)
     platt, record = (1.0, 0.0), None
     if config.calibrate:
         z = np.zeros(len(y))
         for tr, te in _folds(y, data.scene, config.folds, seed):
-            z[te] = _raw(_fit(config, seed, data.X[tr], y[tr], data.scene[tr]), data.X[te])
+            z[te] = _fit(config, seed, data.X[tr], y[tr]).decision_function(data.X[te])
         fit = LogisticRegression(C=1e6, max_iter=1000).fit(z[:, None], y)
         platt = (float(fit.coef_[0, 0]), float(fit.intercept_[0]))
         record = {"method": "platt on out-of-fold raw scores", "folds": config.folds, "grouped": True,
                   "a": platt[0], "b": platt[1]}
-    return _freeze(_fit(config, seed, data.X, y, data.scene), data, platt, record, metadata)
+    return from_sklearn(_fit(config, seed, data.X, y), data.feature_names, data.feature_set, platt, record, metadata)
 
 
 def ranking_metrics(p: np.ndarray, y: np.ndarray, scene: np.ndarray) -> dict[str, Any]:

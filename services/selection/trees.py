@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import SelectionError
 
-__all__ = ["TREES_FORMAT", "TREES_VERSION", "TreeModel", "from_lightgbm", "from_sklearn", "raw_scores", "score_trees",
+__all__ = ["TREES_FORMAT", "TREES_VERSION", "TreeModel", "from_sklearn", "raw_scores", "score_trees",
            "tree_model_from_dict"]
 
 TREES_FORMAT = "stairgrasp.selection.trees"
@@ -167,38 +167,6 @@ def from_sklearn(clf: Any, feature_names: tuple[str, ...], feature_set: str, pla
     return TreeModel(tuple(feature_names), np.concatenate(feature), np.concatenate(threshold), np.concatenate(left),
                      np.concatenate(right), np.concatenate(value), np.asarray(roots), baseline, feature_set, platt,
                      calibration, metadata)
-
-
-def from_lightgbm(dump: dict[str, Any], feature_names: tuple[str, ...], feature_set: str,
-                  platt: tuple[float, float] = (1.0, 0.0), calibration: dict | None = None,
-                  metadata: dict | None = None) -> TreeModel:
-    """Freeze a LightGBM model from its JSON dump (``Booster.dump_model()``: plain data, numerical ``<=``
-    splits only) into a ``TreeModel``; nodes are numbered in pre-order, so children follow their parents."""
-    feature, threshold, left, right, value, roots = [], [], [], [], [], []
-
-    def add(node: dict[str, Any]) -> int:
-        k = len(feature)
-        feature.append(-1)
-        threshold.append(0.0)
-        left.append(-1)
-        right.append(-1)
-        value.append(0.0)
-        if "leaf_value" in node:
-            value[k] = float(node["leaf_value"])
-            return k
-        if node.get("decision_type", "<=") != "<=":
-            raise SelectionError(f"only numerical '<=' splits are supported, got {node.get('decision_type')!r}")
-        feature[k] = int(node["split_feature"])
-        threshold[k] = float(node["threshold"])
-        left[k] = add(node["left_child"])
-        right[k] = add(node["right_child"])
-        return k
-
-    for tree in dump["tree_info"]:
-        roots.append(add(tree["tree_structure"]))
-    return TreeModel(tuple(feature_names), np.asarray(feature), np.asarray(threshold), np.asarray(left),
-                     np.asarray(right), np.asarray(value), np.asarray(roots), 0.0, feature_set, platt, calibration,
-                     metadata)
 
 
 def raw_scores(model: TreeModel, X: np.ndarray) -> np.ndarray:
