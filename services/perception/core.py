@@ -20,7 +20,7 @@ from .errors import ConfigError
 from .features import FeatureConfig, grasp_point_features
 from .occupancy import Occupancy
 from .plane import Plane, PlaneConfig, fit_support_plane
-from .segment import Segment, SegmentConfig, segment_objects
+from .segment import Segment, SegmentConfig, SensorView, segment_objects
 
 __all__ = [
     "DepthFrameLike",
@@ -120,13 +120,15 @@ def perceive_geometry(
     workspace: Workspace | tuple[np.ndarray, np.ndarray] | None = None,
     timings_ms: dict[str, float] | None = None,
 ) -> SceneGeometry:
-    """Depth -> cropped world cloud -> support plane -> segments."""
+    """Depth -> cropped world cloud -> support plane -> segments (touching objects split apart, seen from the
+    camera: ``segment.SensorView``)."""
     t0 = time.perf_counter()
     cloud = crop(depth_to_cloud(depth, K, T_world_camera, config.cloud), _as_workspace(workspace))
     t1 = time.perf_counter()
     plane = fit_support_plane(cloud.points_world, config.plane)
     t2 = time.perf_counter()
-    point_segment, segments, heights = segment_objects(cloud.points_world, plane, config.segment)
+    view = SensorView(K, T_world_camera, cloud.pixels, cloud.image_shape)
+    point_segment, segments, heights = segment_objects(cloud.points_world, plane, config.segment, view)
     t3 = time.perf_counter()
     if timings_ms is not None:
         timings_ms.update(cloud=(t1 - t0) * 1e3, plane=(t2 - t1) * 1e3, segment=(t3 - t2) * 1e3)
