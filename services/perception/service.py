@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -102,6 +103,23 @@ class PerceptionHandler:
         self.model = load_model(path, feature_names=FeatureConfig().names)
         self.model_hash = hashlib.sha256(path.read_bytes()).hexdigest()
 
+    def warm_up(self) -> float:
+        """Perceive a small made-up cloud (a table and two boxes side by side) once, so that loading or compiling
+        the compiled stages (the segments' split, ``segment.py``) happens when the service is built, not inside
+        a request's budget; returns [ms]."""
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(0)
+        table = np.column_stack([rng.uniform(0.4, 0.9, 6000), rng.uniform(-0.3, 0.3, 6000), np.full(6000, 0.75)])
+        boxes = [np.column_stack([rng.uniform(x0, x0 + 0.06, 800), rng.uniform(-0.04, 0.04, 800),
+                                  np.full(800, 0.75 + h)]) for x0, h in ((0.6, 0.10), (0.66, 0.06))]
+        points = np.vstack([table, *boxes])
+        K, T = virtual_camera(points, None)
+        try:
+            perceive_points(points, K, T, VIRTUAL_SIZE, self.config, model=self.model)
+        except PerceptionError as e:  # the kernels ran all the same as far as the cloud took them
+            log.debug("perception warm-up: %s", e)
+        return (time.perf_counter() - t0) * 1e3
+
     def perceive(self, request: p.PerceiveRequest, ctx: CallContext) -> p.Scene:
         workspace = None if request.workspace is None else Workspace(np.array(request.workspace.lo),
                                                                      np.array(request.workspace.hi))
@@ -157,6 +175,7 @@ class PerceptionHandler:
 
 def build(ctx: BuildContext, config: PerceptionServiceConfig = PerceptionServiceConfig()) -> Service:
     handler = PerceptionHandler(config)
+    log.debug("perception: compiled kernels warmed in %.0f ms", handler.warm_up())  # not on the first request
     return Service(ctx.session, "perception", ctx.instance, [Verb("perceive", p.PerceiveRequest, handler.perceive)],
                    workers=ctx.node.workers, max_queue=ctx.node.max_queue, recorder=ctx.recorder,
                    model_hashes={"grasp_points": handler.model_hash})
