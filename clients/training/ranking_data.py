@@ -185,6 +185,8 @@ def scene_shard(seed: int, index: int, config: RankingDataConfig = RankingDataCo
             view = capture(world)
         except PerceptionError as e:
             return _empty_shard({**summary, "error": f"perception: {e}"}, robot)
+        if len(view.perception.grasp_points) == 0:  # the search would refuse an empty request
+            return _empty_shard({**summary, "error": "perception: no grasp points"}, robot)
         cands = candidates(view, robot, "full")
         order = stratified_order(np.array([c.point_index for c in cands], dtype=int),
                                  np.random.default_rng(world_seed))
