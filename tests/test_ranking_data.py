@@ -85,3 +85,21 @@ def test_ranking_metrics_judge_per_scene() -> None:
     assert m["top1"] == 0.5 and m["top5"] == 1.0
     assert m["top1_chance"] == pytest.approx((1 / 3 + 1 / 3) / 2)
     assert m["scene_auc"] == pytest.approx((0.5 + 1.0) / 2)
+
+
+def test_train_data_and_ranker_from_the_command_line(shards, tmp_path) -> None:
+    """`stairgrasp train data` as a user types it writes its shard; `train ranker` on two scenes (too few for
+    its grouped folds) ends with a clear error, not a traceback."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "data"
+    run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "data", "--out", str(out),
+                          "--scenes", "1", "--first", "6", "--seed", str(SEED), "--max-trials", "3"],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert "1 scenes in" in run.stdout and shard_path(out, 6).exists()
+    run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "ranker", "--data", str(shards[0]),
+                          "--out", str(tmp_path / "m.json")], capture_output=True, text=True, timeout=600)
+    assert run.returncode != 0 and "stairgrasp train ranker:" in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "m.json").exists()

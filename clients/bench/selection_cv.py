@@ -129,12 +129,11 @@ def _run_ranking(options: BenchOptions, directory: Path) -> dict[str, Any]:
     last 15% held out), grouped 10-fold CV of the trees and of the logistic ``seed`` and ``full`` models on the
     rest, each then fitted on it and judged on the held-out scenes (``ranker.evaluate_rankings``): top-1 and
     top-5 held on scenes with a held candidate, per-scene AUC, accuracy, Brier, ECE, reliability."""
-    from stairgrasp.clients.training.ranker import RankerConfig, evaluate_rankings, load_ranking_set
+    from stairgrasp.clients.training.ranker import RankerConfig, evaluate_rankings, load_ranking_set, split_scenes
 
     data = load_ranking_set(directory, jobs=options.jobs)
     scenes = np.unique(data.scene)
-    cut = scenes[int(round(len(scenes) * 0.85))]
-    fit_set, held = data.subset(np.nonzero(data.scene < cut)[0]), data.subset(np.nonzero(data.scene >= cut)[0])
+    fit_set, held, cut = split_scenes(data, 0.15, FOLDS)
     config = RankerConfig(label=str(options.param("label")))
     ev = evaluate_rankings(fit_set, config, seed=options.seed, folds=FOLDS, holdout=held)
     rows = ["| model | where | top-1 held (scenes with one) | top-5 held | chance | scene AUC | accuracy | "

@@ -29,7 +29,7 @@ from stairgrasp.clients.training.ranking_data import RANKING_STREAM, Shard, load
 from stairgrasp.clients.training.selection import default_holdout_path
 
 __all__ = ["RankerConfig", "RankingSet", "evaluate_rankings", "fit_ranker", "load_ranking_set", "ranking_metrics",
-           "train_ranker"]
+           "split_scenes", "train_ranker"]
 
 log = logging.getLogger(__name__)
 LABELS = ("held", "robust")
@@ -284,9 +284,7 @@ def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config
     from stairgrasp.services.selection import TrainConfig, feature_names_of, save_model, train
 
     data = load_ranking_set(data_dir, jobs=jobs)
-    scenes = np.unique(data.scene)
-    cut = scenes[int(round(len(scenes) * (1.0 - holdout_share)))] if holdout_share > 0 else scenes[-1] + 1
-    fit_set, held_set = data.subset(np.nonzero(data.scene < cut)[0]), data.subset(np.nonzero(data.scene >= cut)[0])
+    fit_set, held_set, cut = split_scenes(data, holdout_share, folds)
     evaluation = evaluate_rankings(fit_set, config, seed, folds, held_set) if evaluate else {}
     meta = {
         "robot": "stair2", "hand": _stair2_hand(),
@@ -312,6 +310,23 @@ def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config
     if report is not None:
         _print_report(evaluation, data, report)
     return out, evaluation
+
+
+def split_scenes(data: RankingSet, holdout_share: float, folds: int) -> tuple[RankingSet, RankingSet, int]:
+    """(the scenes fitted on, the last ``holdout_share`` of the scenes by index, the first held-out scene).
+    ``ValueError`` when the fitted scenes are too few for ``folds`` grouped folds of both labels."""
+    scenes = np.unique(data.scene)
+    n_held = int(round(len(scenes) * holdout_share))
+    cut = int(scenes[len(scenes) - n_held]) if n_held else int(scenes[-1]) + 1
+    fit_set = data.subset(np.nonzero(data.scene < cut)[0])
+    for label in LABELS:
+        y = fit_set.label(label)
+        for value in (0, 1):
+            with_it = len(np.unique(fit_set.scene[y == value]))
+            if with_it < folds:
+                raise ValueError(f"{len(scenes)} scenes of data: {with_it} fitted scenes have a {label}={value} "
+                                 f"candidate, {folds} grouped folds need at least {folds}; generate more scenes")
+    return fit_set, data.subset(np.nonzero(data.scene >= cut)[0]), cut
 
 
 def _stair2_hand() -> str:
