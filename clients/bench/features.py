@@ -1,8 +1,9 @@
 """``bench features``: selection-core speed: features + scores for 1000 candidates on a 25k-point cloud (goal
 <= 10 ms), and the orthogonal / componentwise planners on one segment.
 
-The features are the shipped model's set (``full``: 36, with the boxes' segment labels and the candidates'
-openings, as the selection service computes them), and the seed's 19 for comparison. The compiled feature code
+The features are the shipped model's set (``rank``: 56, with the boxes' segment labels and the candidates'
+openings, standoffs and spreads, as the selection service computes them) scored by the shipped model, and the
+seed's 19 for comparison. The compiled feature code
 (numba, ``cache=True``) is loaded or compiled by a process's first call: that call's time is printed on its own
 line, before the warm repeats. Each other line prints the median wall time and the least CPU time of the process
 (all threads) over the repeats (the machine is shared: the CPU time is what the code costs, the wall time what a
@@ -116,8 +117,9 @@ def run(options: BenchOptions) -> dict[str, Any]:
     from stairgrasp.services.robot_model.hand import Sphere
     from stairgrasp.services.robot_model.hand_geometry import HandGeometry
     from stairgrasp.services.search import best_component, orthogonal_grasps
-    from stairgrasp.services.selection import (CloudIndex, FeatureConfig, compute_features, feature_names,
-                                               feature_set_config, score, train)
+    from stairgrasp.services.selection import (CloudIndex, FeatureConfig, compute_features, feature_set_config,
+                                               load_model, score)
+    from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
 
     n_candidates, repeats, workers = options.param("candidates"), options.param("repeats"), options.param("workers")
     if n_candidates < 20 or repeats < 1 or workers < 1:
@@ -130,20 +132,24 @@ def run(options: BenchOptions) -> dict[str, Any]:
     labels = box_labels(cloud)
     T = candidates(cloud, n_candidates, rng)
     openings = rng.uniform(0.0, 1.0, len(T))
-    full = feature_set_config("full", FeatureConfig(workers=workers))
+    extra = {"standoffs": rng.uniform(0.0, 0.04, len(T)), "spread_share": rng.integers(0, 3, len(T)) / 2.0}
+    model = load_model(SHIPPED_MODEL_PATH)
+    shipped = feature_set_config(model.feature_set, FeatureConfig(workers=workers))
     seed = FeatureConfig(workers=workers)
-    model = train(rng.normal(size=(200, len(feature_names(full)))), np.arange(200) % 2, seed=0,
-                  feature_names=feature_names(full))
+
+    def features(cloud_or_index: Any) -> np.ndarray:
+        return compute_features(cloud_or_index, T, geom, shipped, openings=openings, labels=labels, **extra)
 
     t0, c0 = time.perf_counter(), time.process_time()
-    compute_features(cloud, T[:20], geom, full, openings=openings[:20], labels=labels)  # loads or compiles
+    compute_features(cloud, T[:20], geom, shipped, openings=openings[:20], labels=labels,
+                     **{k: v[:20] for k, v in extra.items()})  # loads or compiles
+    score(model, np.zeros((2, len(model.feature_names))))
     first = _Timing([(time.perf_counter() - t0) * 1e3], [(time.process_time() - c0) * 1e3])
     t_index, index = _ms(lambda: CloudIndex(cloud), repeats)
     t_seed, _ = _ms(lambda: compute_features(index, T, geom, seed, openings=openings), repeats)
-    t_feat, F = _ms(lambda: compute_features(index, T, geom, full, openings=openings, labels=labels), repeats)
+    t_feat, F = _ms(lambda: features(index), repeats)
     t_score, _ = _ms(lambda: score(model, F), repeats)
-    t_all, _ = _ms(lambda: score(model, compute_features(cloud, T, geom, full, openings=openings, labels=labels)),
-                   repeats)
+    t_all, _ = _ms(lambda: score(model, features(cloud)), repeats)
     lo, hi = BOXES[0]
     segment = cloud[np.all((cloud >= lo - 0.005) & (cloud <= hi + 0.005), axis=1)]
     t_orth, targets = _ms(lambda: orthogonal_grasps(segment, geom), repeats)
@@ -153,8 +159,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
              f"first call (20 cand.) {first}   (numba: loads the cached code, or compiles it)",
              f"index build           {t_index}",
              f"features seed (19)    {t_seed}",
-             f"features full (36)    {t_feat}   (the shipped model's set, prebuilt index)",
-             f"score                 {t_score}",
+             f"features {model.feature_set} ({F.shape[1]})    {t_feat}   (the shipped model's set, prebuilt index)",
+             f"score                 {t_score}   (the shipped model: {type(model).__name__})",
              f"index+features+score  {t_all}   (goal <= 10 ms)",
              f"orthogonal planner    {t_orth}  ({len(segment)} segment points, {len(targets)} targets)",
              f"componentwise segment {t_comp}"]

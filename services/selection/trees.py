@@ -23,6 +23,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from stairgrasp.services.robot_model.threads import split_rows
+
 from .errors import SelectionError
 
 __all__ = ["TREES_FORMAT", "TREES_VERSION", "TreeModel", "from_sklearn", "raw_scores", "score_trees",
@@ -170,10 +172,17 @@ def from_sklearn(clf: Any, feature_names: tuple[str, ...], feature_set: str, pla
 
 
 def raw_scores(model: TreeModel, X: np.ndarray) -> np.ndarray:
-    """The raw scores (M,) of features X (M, F)."""
+    """The raw scores (M,) of features X (M, F), the rows split over the kernel threads
+    (``robot_model.threads``; each row's sum is the same whatever the split)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     out = np.full(len(X), model.baseline)
-    _ensemble_pass(X, model.feature, model.threshold, model.left, model.right, model.value, model.roots, out)
+
+    def run(lo: int, hi: int) -> np.ndarray:
+        _ensemble_pass(X[lo:hi], model.feature, model.threshold, model.left, model.right, model.value, model.roots,
+                       out[lo:hi])
+        return out[lo:hi]
+
+    split_rows(len(X), run)
     return out
 
 
