@@ -146,3 +146,26 @@ def test_a_top_face_with_an_empty_centre_gives_no_centre_point() -> None:
     assert np.linalg.norm(P[got[0], :2]) < 0.015 and heights[got[0]] == pytest.approx(0.08)
     # without the tolerance every segment gives its nearest top point, the hole's and the gap's included
     assert len(perception.segment_centres(P, heights, labels, segments, np.arange(len(P)), 0.02)) == 3
+
+
+def test_uniform_grasp_points_are_a_seeded_draw_over_the_scored_object_points(scene) -> None:
+    """``ClassifierConfig(selection="uniform")``: top_k of the scored object points drawn uniformly (seeded),
+    the centre points after them; the classifier's scores still reported; another seed, another draw."""
+    ws = (scene.workspace.lo, scene.workspace.hi)
+
+    def uniform(seed: int):
+        return perceive(scene, PerceptionConfig(classifier=ClassifierConfig(selection="uniform", uniform_seed=seed)),
+                        workspace=ws)
+
+    a, b, c = uniform(0), uniform(0), uniform(1)
+    learnt = perceive(scene, workspace=ws)
+    gp = a.grasp_points
+    assert gp.n_top == ClassifierConfig().top_k and np.all(gp.segment_ids >= 0)
+    np.testing.assert_array_equal(gp.point_indices, b.grasp_points.point_indices)
+    assert set(gp.point_indices[: gp.n_top].tolist()) <= set(a.scored_indices.tolist())
+    assert set(gp.point_indices[: gp.n_top].tolist()) != set(c.grasp_points.point_indices[: gp.n_top].tolist())
+    assert set(gp.point_indices[: gp.n_top].tolist()) != set(learnt.grasp_points.point_indices[: gp.n_top].tolist())
+    by_index = dict(zip(a.scored_indices.tolist(), a.scores.tolist()))
+    np.testing.assert_allclose(gp.scores[: gp.n_top], [by_index[i] for i in gp.point_indices[: gp.n_top]])
+    with pytest.raises(PerceptionError, match="selection"):
+        ClassifierConfig(selection="best")

@@ -38,6 +38,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 MODEL_FORMAT = "stairgrasp.perception.grasp_point_model/1"
+GRASP_POINT_SELECTIONS = ("classifier", "uniform")
 SHIPPED_MODEL_PATH = Path(__file__).parent / "model" / "grasp_points.json"
 
 
@@ -53,7 +54,12 @@ class ClassifierConfig:
     only where no top-k point is within ``nms_radius``. The classifier
     learned edges and rims; a palm centred over a wide object (a slab, a box from above) needs a point there,
     and the learned selection still decides whether a grasp from it is any good (docs/architecture.md "Grasp
-    points")."""
+    points").
+
+    ``selection``: ``classifier`` (the top-k by the classifier's score, as above) or ``uniform`` (``top_k`` of
+    the scored object points drawn uniformly, seeded by ``uniform_seed``, ``uniform_nms_radius`` [m] apart; the
+    centre points as above; the classifier's scores are still computed and reported): ``bench
+    perception-precision`` measures the classifier's top 20 against 20 uniform points (docs/training.md)."""
 
     top_k: int = 20
     nms_radius: float = 0.025
@@ -61,12 +67,19 @@ class ClassifierConfig:
     centre_points: bool = True
     top_band: float = 0.02
     centre_tolerance: float = 0.015
+    selection: str = "classifier"
+    uniform_seed: int = 0
+    uniform_nms_radius: float = 0.0
 
     def __post_init__(self) -> None:
         if self.top_k < 1 or not (0.0 <= self.nms_radius < 1.0) or not (0.0 <= self.min_score <= 1.0):
             raise ConfigError(f"need top_k >= 1, nms_radius in [0, 1) m, min_score in [0, 1], got {self}")
         if not (0.0 < self.top_band <= 0.2) or not (0.0 < self.centre_tolerance <= 0.2):
             raise ConfigError(f"top_band and centre_tolerance must be in (0, 0.2] m, got {self}")
+        if self.selection not in GRASP_POINT_SELECTIONS:
+            raise ConfigError(f"selection must be one of {GRASP_POINT_SELECTIONS}, got {self.selection!r}")
+        if not (0.0 <= self.uniform_nms_radius < 1.0) or not 0 <= self.uniform_seed < 2**32:
+            raise ConfigError(f"need uniform_nms_radius in [0, 1) m and uniform_seed in [0, 2^32), got {self}")
 
 
 @dataclass(frozen=True)

@@ -193,7 +193,11 @@ def perceive(
     t1 = time.perf_counter()
     cfg = config.classifier
     p_scored = geometry.cloud.points_world[indices]
-    best = nms_top_k(p_scored, scores, cfg.top_k, cfg.nms_radius, cfg.min_score)
+    if cfg.selection == "uniform":  # a seeded uniform draw over the scored object points (ClassifierConfig)
+        keys = np.random.default_rng(cfg.uniform_seed).random(len(indices))
+        best = nms_top_k(p_scored, keys, cfg.top_k, cfg.uniform_nms_radius, 0.0)
+    else:
+        best = nms_top_k(p_scored, scores, cfg.top_k, cfg.nms_radius, cfg.min_score)
     n_top = int(best.size)
     if cfg.centre_points and indices.size:
         best = np.concatenate((best, _new_centres(geometry, indices, p_scored, best, cfg)))
