@@ -79,7 +79,9 @@ def _cmd_ranker(args: argparse.Namespace) -> int:
     try:
         config = RankerConfig(label=args.label)
         path, _ = train_ranker(Path(args.data), out, seed=args.seed, jobs=args.jobs, config=config,
-                               report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None)
+                               report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None,
+                               records=Path(args.from_records) if args.from_records else None,
+                               records_weight=args.records_weight)
     except ValueError as e:
         raise SystemExit(f"stairgrasp train ranker: {e}") from None
     print(f"wrote {path} (sha256 {hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]})")
@@ -135,7 +137,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-trials", type=int, default=None, metavar="N",
                    help="selection: simulated trials a scene at most (default 30)")
     p.add_argument("--from-records", metavar="DIR",
-                   help="selection: add the robot's real outcomes reported to the coordinator (its records "
+                   help="selection, ranker: add the robot's real outcomes reported to the coordinator (its records "
                         "directory): each reported request's chosen candidate, labelled by the report")
     p.add_argument("--records-weight", type=int, default=5, metavar="W",
                    help="selection: each real outcome counts W times against one simulated trial (default 5)")

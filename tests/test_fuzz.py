@@ -734,6 +734,10 @@ def check_selection_model(data: bytes) -> str:
             model = selection.load_model(path)
         except SelectionError:
             return "SelectionError"
+        if isinstance(model, selection.TreeModel):  # the ranking model's format: its trees score finite P(good)
+            p_good = selection.score(model, np.zeros((3, len(model.feature_names))))
+            assert np.all((p_good >= 0) & (p_good <= 1))
+            return "TreeModel"
         assert isinstance(model, selection.SelectionModel) and model.coef.shape == (len(model.feature_names),)
         return "SelectionModel"
 

@@ -177,3 +177,27 @@ def test_a_reported_outcome_reaches_training_from_records(served, tmp_path) -> N
     assert json.loads(plain.read_text())["metadata"]["samples"] + 3 == meta["samples"]
     bad = _cli("train", "selection", "--from-records", str(tmp_path / "nowhere"))
     assert bad.returncode == 2 and "no records database" in bad.stderr
+
+
+def test_reported_outcomes_join_the_ranking_models_fit(served) -> None:
+    """The shipped ranking model's features are recorded whole: ``train ranker --from-records`` adds each
+    reported request's chosen candidate, as the service scored it, with the report's label, ``weight`` times in
+    a group of its own."""
+    import hashlib
+
+    from stairgrasp.clients.training.ranker import RankingSet, _with_records
+    from stairgrasp.services.selection import feature_names_of
+
+    client, records, _, result = served
+    client.report_outcome(result.request_id, held=True)  # the latest report counts
+    names = feature_names_of("rank")
+    sim = RankingSet(np.zeros((4, len(names))), np.array([0, 1, 0, 1]), np.array([0, 1, 0, 0]),
+                     np.array([0, 0, 1, 1]), np.array(["box"] * 4), names, "rank")
+    merged, info = _with_records(sim, records, 3)
+    assert info["used"] == 1 and info["weight"] == 3 and len(merged.held) == 4 + 3
+    assert info["sha256"] == hashlib.sha256(json.dumps([[result.request_id, True]]).encode()).hexdigest()
+    assert np.all(merged.held[4:] == 1) and np.all(merged.robust[4:] == 1) and np.all(merged.scene[4:] == -1)
+    with RecordStore(records, readonly=True) as store:
+        record = store.get(result.request_id)
+        recorded = np.asarray(record.part("score").features[record.summary.chosen], np.float64)
+    np.testing.assert_array_equal(merged.X[4:], np.repeat(recorded[None], 3, axis=0))

@@ -274,12 +274,16 @@ def _data_digest(data: RankingSet) -> str:
 def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config: RankerConfig = RankerConfig(),
                  holdout_share: float = 0.15, folds: int = 10, report: TextIO | None = None,
                  evaluate: bool = True, seed_model: Path | None = None,
-                 holdout_scenes: int = 24) -> tuple[Path, dict[str, Any]]:
+                 holdout_scenes: int = 24, records: Path | None = None,
+                 records_weight: int = 5) -> tuple[Path, dict[str, Any]]:
     """Fit the ranking model on the shards of ``data_dir`` and write it to ``out``. The last ``holdout_share`` of
     the scenes (by index) are held out: never fitted on, they judge the model (``evaluate_rankings``, beside
     the logistic models), and the first ``holdout_scenes`` of them are written beside the model
     (``selection.default_holdout_path``: features, labels, scenes) for the tests. With ``seed_model``, seed 001's
-    19-feature logistic model fitted on the same scenes is written there too. Returns (the file, the
+    19-feature logistic model fitted on the same scenes is written there too. With ``records`` (a coordinator's
+    records directory) the robot's reported outcomes join the final fit (``selection.record_samples``: each
+    reported request's chosen candidate, its recorded features, the latest report's label, counted
+    ``records_weight`` times), not the evaluation; the file's metadata names them. Returns (the file, the
     evaluation)."""
     from stairgrasp.services.selection import TrainConfig, feature_names_of, save_model, train
 
@@ -296,6 +300,8 @@ def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config
         "evaluation": _compact(evaluation),
         "rebuild": "stairgrasp train data --out DIR --jobs 2 && stairgrasp train ranker --data DIR --jobs 2",
     }
+    if records is not None:
+        fit_set, meta["records"] = _with_records(fit_set, records, records_weight)
     model = fit_ranker(fit_set, config, seed, meta)
     out.parent.mkdir(parents=True, exist_ok=True)
     digest = save_model(model, out)
@@ -327,6 +333,31 @@ def split_scenes(data: RankingSet, holdout_share: float, folds: int) -> tuple[Ra
                 raise ValueError(f"{len(scenes)} scenes of data: {with_it} fitted scenes have a {label}={value} "
                                  f"candidate, {folds} grouped folds need at least {folds}; generate more scenes")
     return fit_set, data.subset(np.nonzero(data.scene >= cut)[0]), cut
+
+
+def _with_records(data: RankingSet, records: Path, weight: int) -> tuple[RankingSet, dict[str, Any]]:
+    """``data`` and the real outcomes of ``records`` (``train_ranker``), each repeated ``weight`` times in a group
+    of its own (negative scene ids); and what was used (directory, count, skipped, weight, sha256 of the sorted
+    (request id, held) pairs)."""
+    import json
+
+    from stairgrasp.clients.training.selection import record_samples
+
+    if weight < 1:
+        raise ValueError(f"the records' weight must be >= 1, got {weight}")
+    rows, labels, used, skipped = record_samples(records, data.feature_names)
+    info = {"dir": str(records), "used": len(used), "skipped": skipped, "weight": int(weight),
+            "sha256": hashlib.sha256(json.dumps(sorted(used)).encode()).hexdigest()}
+    if not rows:
+        return data, info
+    y = np.repeat(np.array(labels, np.int64), weight)
+    real = RankingSet(np.repeat(np.array(rows), weight, axis=0), y, y.copy(),
+                      -1 - np.repeat(np.arange(len(rows)), weight), np.array(["real"] * len(y)), data.feature_names,
+                      data.feature_set, data.summaries)
+    return RankingSet(np.vstack([data.X, real.X]), np.concatenate([data.held, real.held]),
+                      np.concatenate([data.robust, real.robust]), np.concatenate([data.scene, real.scene]),
+                      np.concatenate([data.cls, real.cls]), data.feature_names, data.feature_set,
+                      data.summaries), info
 
 
 def _stair2_hand() -> str:

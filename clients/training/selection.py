@@ -24,8 +24,9 @@ With ``records`` (``--from-records DIR``) the robot's real outcomes join the sim
 counts) gives its chosen candidate's features, as the selection service computed them for that request (the
 record's Scores), labelled by the report; each real sample counts ``records_weight`` times (it is repeated, in
 its own group, so cross-validation keeps its copies in one fold): one real trial is worth more than one
-simulated trial, being the robot itself, and there are far fewer. Records of another feature set (a model of
-another set scored them) are skipped and counted. The model file's metadata names the records (directory,
+simulated trial, being the robot itself, and there are far fewer. Records scored with a feature set that lacks
+the model's features are skipped and counted; a larger set gives the model's columns (the ranking model's
+``rank`` set holds the ``full`` 36). The model file's metadata names the records (directory,
 count, and the sha256 of the sorted (request id, held) pairs), so its hash says which records it came from.
 """
 
@@ -241,18 +242,14 @@ def _finite_or_none(v: object) -> object:
     return None if isinstance(v, float) and not np.isfinite(v) else v
 
 
-def records_dataset(records: Path, feature_set: str = DEFAULT_MODEL, weight: int = 5
-                    ) -> tuple[Dataset | None, dict[str, object]]:
-    """The real samples of a records directory (module docstring) and what was used: (dataset or None when no
-    record has a usable outcome, {"dir", "used", "skipped", "weight", "sha256"})."""
-    import hashlib
-
+def record_samples(records: Path, names: tuple[str, ...]) -> tuple[list[np.ndarray], list[int], list[tuple[str, bool]],
+                                                                    dict[str, int]]:
+    """Every record of ``records`` with a reported outcome: its chosen candidate's features in the columns
+    ``names`` (as the selection service computed them for the request), the latest report's label, the (id,
+    held) pairs used, and the count of records skipped by reason (no scored choice; a feature set without
+    ``names``)."""
     from stairgrasp.services.records import RecordStore
-    from stairgrasp.services.selection.model import feature_names_of
 
-    if weight < 1:
-        raise ValueError(f"the records' weight must be >= 1, got {weight}")
-    names = {k: feature_names_of(k) for k in MODELS + ("seed+cn",)}
     rows, labels, used, skipped = [], [], [], {}
     with RecordStore(records, readonly=True) as store:
         for rid in store.with_outcomes():
@@ -261,14 +258,30 @@ def records_dataset(records: Path, feature_set: str = DEFAULT_MODEL, weight: int
             reason = None
             if scores is None or chosen is None:
                 reason = "no scored choice"
-            elif tuple(scores.feature_names) != names[feature_set]:
+            elif not set(names) <= set(scores.feature_names):
                 reason = "another feature set"
             if reason is not None:
                 skipped[reason] = skipped.get(reason, 0) + 1
                 continue
-            rows.append(np.asarray(scores.features[chosen], np.float64))
+            cols = [list(scores.feature_names).index(n) for n in names]  # a larger set holds them
+            rows.append(np.asarray(scores.features[chosen], np.float64)[cols])
             labels.append(int(record.outcomes[-1].held))
             used.append((rid, bool(record.outcomes[-1].held)))
+    return rows, labels, used, skipped
+
+
+def records_dataset(records: Path, feature_set: str = DEFAULT_MODEL, weight: int = 5
+                    ) -> tuple[Dataset | None, dict[str, object]]:
+    """The real samples of a records directory (module docstring) and what was used: (dataset or None when no
+    record has a usable outcome, {"dir", "used", "skipped", "weight", "sha256"})."""
+    import hashlib
+
+    from stairgrasp.services.selection.model import feature_names_of
+
+    if weight < 1:
+        raise ValueError(f"the records' weight must be >= 1, got {weight}")
+    names = {k: feature_names_of(k) for k in MODELS + ("seed+cn",)}
+    rows, labels, used, skipped = record_samples(records, names[feature_set])
     info: dict[str, object] = {"dir": str(records), "used": len(used), "skipped": skipped, "weight": int(weight),
                                "sha256": hashlib.sha256(json.dumps(sorted(used)).encode()).hexdigest()}
     if not rows:
