@@ -355,11 +355,14 @@ def _hand_of(robot: str) -> str:
 
 
 def default_model_path(robot: str) -> Path:
-    """Where ``train selection --robot ROBOT`` writes by default: STAIR 2's model is the service's default
-    (``selection.json``); another robot's is its hand's model (``model/hands/<hand name>.json``)."""
+    """Where ``train selection --robot ROBOT`` writes by default: STAIR 2's logistic model beside the service's
+    default (``model/logistic.json``: since issue #28 the default, ``selection.json``, is the ranking model that
+    ``train ranker`` writes, and a logistic run must not replace it); another robot's is its hand's model
+    (``model/hands/<hand name>.json``), which the service uses for that hand."""
     from stairgrasp.services.selection.service import HAND_MODELS_DIR, SHIPPED_MODEL_PATH
 
-    return SHIPPED_MODEL_PATH if robot == "stair2" else HAND_MODELS_DIR / f"{_hand_of(robot)}.json"
+    return SHIPPED_MODEL_PATH.with_name("logistic.json") if robot == "stair2" else \
+        HAND_MODELS_DIR / f"{_hand_of(robot)}.json"
 
 
 def dataset_path(data_dir: Path, seed: int, n_scenes: int, config: DatasetConfig, stream: int) -> Path:
