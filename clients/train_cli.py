@@ -6,6 +6,7 @@ import argparse
 import hashlib
 import sys
 from pathlib import Path
+from typing import Any
 
 __all__ = ["add_parser", "cmd_train"]
 
@@ -53,7 +54,10 @@ def _cmd_data(args: argparse.Namespace) -> int:
     if not args.out:
         raise SystemExit("stairgrasp train data: --out DIR is required (the shards' folder, outside the repository)")
     try:
-        config = RankingDataConfig(**({} if args.max_trials is None else {"max_trials": args.max_trials}))
+        kw: dict[str, Any] = {} if args.max_trials is None else {"max_trials": args.max_trials}
+        if args.guide:
+            kw.update(guide=str(Path(args.guide).resolve()), guide_top=args.guide_top)
+        config = RankingDataConfig(**kw)
         summaries = generate(Path(args.out), seed=args.seed, n_scenes=args.scenes or 1200, jobs=args.jobs,
                              config=config, first=args.first)
     except RankingDataError as e:
@@ -78,7 +82,7 @@ def _cmd_ranker(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else SHIPPED_MODEL_PATH
     try:
         config = RankerConfig(label=args.label)
-        path, _ = train_ranker(Path(args.data), out, seed=args.seed, jobs=args.jobs, config=config,
+        path, _ = train_ranker([Path(d) for d in args.data.split(",")], out, seed=args.seed, jobs=args.jobs, config=config,
                                report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None,
                                records=Path(args.from_records) if args.from_records else None,
                                records_weight=args.records_weight)
@@ -123,7 +127,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="selection: the feature set of the saved model (seed = seed 001's 19 features, full = "
                         "with the contact normals and the object features; both are evaluated)")
     p.add_argument("--data", metavar="DIR",
-                   help="selection: keep the generated datasets in DIR and reuse them when the seed, scene "
+                   help="ranker: the shards' folder (or several, comma-separated); selection: keep the generated datasets in DIR and reuse them when the seed, scene "
                         "counts and configuration match (refit without simulating again)")
     p.add_argument("--objects-per-scene", type=int, default=1, metavar="K",
                    help="selection: training (and held-out) scenes of K objects placed close together, 1-6 "
@@ -136,6 +140,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "service uses for requests of a robot with that hand")
     p.add_argument("--max-trials", type=int, default=None, metavar="N",
                    help="selection: simulated trials a scene at most (default 30)")
+    p.add_argument("--guide", metavar="FILE",
+                   help="data: a selection model whose best candidates each scene tries first (hard examples for "
+                        "the next ranker; copy the shipped model aside first, as retraining overwrites it)")
+    p.add_argument("--guide-top", type=int, default=10, metavar="K",
+                   help="data: how many of the --guide model's best candidates a scene tries first (default 10)")
     p.add_argument("--from-records", metavar="DIR",
                    help="selection, ranker: add the robot's real outcomes reported to the coordinator (its records "
                         "directory): each reported request's chosen candidate, labelled by the report")

@@ -32,6 +32,7 @@ def test_shards_are_the_same_for_any_jobs_and_hold_what_features_need(shards) ->
         for name in ("cloud", "point_segment", "T_world_palm", "q", "opening", "held", "robust", "X_full"):
             np.testing.assert_array_equal(getattr(x, name), getattr(y, name))
     s = a[0]
+    assert "guide" not in s.summary["config"] and "guided_rows" not in s.summary  # unguided data as before
     assert len(s.cloud) == len(s.point_segment) > 1000 and s.plane.shape == (4,)
     assert 0 < len(s.held) <= TINY.max_attempts and s.labelled.sum() <= TINY.max_trials
     assert np.all(s.robust[s.held == 0] == -1)  # the robustness trial runs for held candidates only
@@ -103,3 +104,42 @@ def test_train_data_and_ranker_from_the_command_line(shards, tmp_path) -> None:
                           "--out", str(tmp_path / "m.json")], capture_output=True, text=True, timeout=600)
     assert run.returncode != 0 and "stairgrasp train ranker:" in run.stderr and "Traceback" not in run.stderr
     assert not (tmp_path / "m.json").exists()
+
+
+def test_a_guided_scene_tries_the_guide_models_best_candidates_first(tmp_path) -> None:
+    """With ``guide``, a scene's first trials are the guide model's best candidates, best first: scored from the
+    shard as the service scores them, the guided rows are in descending order and no later row beats them."""
+    from stairgrasp.clients.training.ranker import shard_features
+    from stairgrasp.services.selection import load_model, score
+    from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
+
+    config = RankingDataConfig(max_trials=8, max_attempts=10, give_up_after=8, guide=str(SHIPPED_MODEL_PATH),
+                               guide_top=4, low_pad_friction=0.0)
+    generate(tmp_path, seed=SEED, n_scenes=1, jobs=1, config=config, first=6)
+    s = load_shard(shard_path(tmp_path, 6))
+    assert s.summary["guided_rows"] == 4 and len(s.summary["guide_sha256"]) == 64
+    assert s.summary["config"]["guide_top"] == 4
+    p = score(load_model(SHIPPED_MODEL_PATH), shard_features(s, "rank"))
+    top, rest = p[:4], p[4:]
+    assert np.all(np.diff(top) <= 1e-9) and (len(rest) == 0 or rest.max() <= top.min() + 1e-9)
+    with pytest.raises(RankingDataError, match="not a file"):
+        RankingDataConfig(guide=str(tmp_path / "missing.json"))
+    with pytest.raises(RankingDataError, match="guide_top"):
+        RankingDataConfig(guide=str(SHIPPED_MODEL_PATH), guide_top=0)
+
+
+def test_several_data_folders_keep_their_scenes_apart_and_each_gives_its_held_out_share(shards) -> None:
+    from stairgrasp.clients.training.ranker import SCENE_BLOCK, RankingSet, load_ranking_set, split_scenes
+
+    data = load_ranking_set(list(shards), feature_set="seed")
+    assert set(np.unique(data.scene)) <= {6, 7, SCENE_BLOCK + 6, SCENE_BLOCK + 7}
+    assert (data.scene >= SCENE_BLOCK).sum() == (data.scene < SCENE_BLOCK).sum()  # the same scenes twice
+    with pytest.raises(ValueError, match="distinct"):
+        load_ranking_set([shards[0], shards[0]])
+    scene = np.concatenate([np.repeat(np.arange(10), 2), SCENE_BLOCK + np.repeat(np.arange(20), 2)])
+    y = np.tile([0, 1], 30)
+    synthetic = RankingSet(np.zeros((60, 1)), y, y.copy(), scene, np.array(["c"] * 60), ("f",), "seed")
+    fit_set, held, cut = split_scenes(synthetic, 0.2, folds=2)
+    assert cut == 8  # the first folder's last 2 of 10 scenes
+    assert sorted(set(held.scene)) == [8, 9] + [SCENE_BLOCK + k for k in range(16, 20)]
+    assert len(fit_set.scene) + len(held.scene) == 60

@@ -31,7 +31,7 @@ __all__ = ["OPTIONS", "run", "SEED_CV"]
 OPTIONS = (SuiteOption("--data", str, "", "keep the generated datasets in this folder and reuse them (as "
                                           "`train selection --data`); empty: generate every time"),
            SuiteOption("--ranking-data", str, "", "judge the ranking model instead, on the shards of "
-                                                  "`stairgrasp train data` in this folder (as `train ranker`)"),
+                                                  "`stairgrasp train data` in this folder (or several, comma-separated; as `train ranker`)"),
            SuiteOption("--label", str, "robust", "with --ranking-data: the label the models learn (held, robust)"))
 
 log = logging.getLogger(__name__)
@@ -62,7 +62,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
     import io
 
     if options.param("ranking_data"):
-        return _run_ranking(options, Path(options.param("ranking_data")))
+        return _run_ranking(options, [Path(d) for d in str(options.param("ranking_data")).split(",")])
     from stairgrasp.clients.training.selection import (DEFAULT_N_HOLDOUT, DEFAULT_N_SCENES, HOLDOUT_STREAM,
                                                        dataset, evaluate_models)
     from stairgrasp.clients.training.selection_data import DatasetConfig
@@ -124,9 +124,9 @@ def run(options: BenchOptions) -> dict[str, Any]:
     return result
 
 
-def _run_ranking(options: BenchOptions, directory: Path) -> dict[str, Any]:
-    """The ranking model on the shards of ``directory``: the scenes split as ``train ranker`` splits them (the
-    last 15% held out), grouped 10-fold CV of the trees and of the logistic ``seed`` and ``full`` models on the
+def _run_ranking(options: BenchOptions, directory: list[Path]) -> dict[str, Any]:
+    """The ranking model on the shards of ``directory`` (one folder or several): the scenes split as ``train
+    ranker`` splits them (the last 15% of each folder held out), grouped 10-fold CV of the trees and of the logistic ``seed`` and ``full`` models on the
     rest, each then fitted on it and judged on the held-out scenes (``ranker.evaluate_rankings``): top-1 and
     top-5 held on scenes with a held candidate, per-scene AUC, accuracy, Brier, ECE, reliability."""
     from stairgrasp.clients.training.ranker import RankerConfig, evaluate_rankings, load_ranking_set, split_scenes
@@ -147,7 +147,8 @@ def _run_ranking(options: BenchOptions, directory: Path) -> dict[str, Any]:
     trees = ev["holdout"].get("trees", ev["cv"]["trees"])
     per_class = {c: {"success_rate": v["top1"], "scenes": v["scenes"], "scenes_with_held": v["scenes_with_held"]}
                  for c, v in trees["per_class_top1"].items()}
-    md = (f"## selection-cv: the ranking model ({len(scenes)} scenes of {directory.name}, {len(data.held)} labelled "
+    where = ",".join(d.name for d in directory)
+    md = (f"## selection-cv: the ranking model ({len(scenes)} scenes of {where}, {len(data.held)} labelled "
           f"trials, {int(data.held.sum())} held, {int(data.robust.sum())} robust; learns '{config.label}'; scenes "
           f"from {int(cut)} held out)\n\n" + "\n".join(rows)
           + "\n\nTop-1: of the candidates a scene's trials tried, the model's best one held (over the scenes where one "

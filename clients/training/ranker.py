@@ -21,6 +21,7 @@ import logging
 import multiprocessing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any, TextIO
 
 import numpy as np
@@ -112,31 +113,47 @@ def _shard_job(args: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return X, shard.held[keep].astype(np.int64), robust.astype(np.int64), shard.summary
 
 
-def load_ranking_set(directory: Path, feature_set: str = "rank", jobs: int = 1,
+SCENE_BLOCK = 1_000_000
+"""Scene ids of the k-th data folder of several start at ``k * SCENE_BLOCK`` (their groups never meet)."""
+
+
+def _data_dirs(directory: Path | Sequence[Path]) -> list[Path]:
+    dirs = [Path(directory)] if isinstance(directory, (str, Path)) else [Path(d) for d in directory]
+    if not dirs or len(set(d.resolve() for d in dirs)) != len(dirs):
+        raise ValueError(f"need one or more distinct data folders, got {[str(d) for d in dirs]}")
+    return dirs
+
+
+def load_ranking_set(directory: Path | Sequence[Path], feature_set: str = "rank", jobs: int = 1,
                      scenes: range | None = None) -> RankingSet:
-    """The labelled candidates of the shards in ``directory`` (those of ``scenes`` when given), features
-    recomputed (``jobs`` processes)."""
+    """The labelled candidates of the shards in ``directory`` (a folder, or several: the k-th folder's scenes
+    numbered from ``k * SCENE_BLOCK``), those of ``scenes`` when given, features recomputed (``jobs``
+    processes)."""
     from stairgrasp.services.selection import feature_names, feature_set_config
 
-    paths = sorted(Path(directory).glob("shard_*.npz"))
-    if scenes is not None:
-        wanted = {f"shard_{i:05d}.npz" for i in scenes}
-        paths = [p for p in paths if p.name in wanted]
-    if not paths:
-        raise ValueError(f"{directory}: no ranking shards")
-    tasks = [(str(p), feature_set) for p in paths]
+    tasks, block = [], []
+    for k, d in enumerate(_data_dirs(directory)):
+        paths = sorted(d.glob("shard_*.npz"))
+        if scenes is not None:
+            wanted = {f"shard_{i:05d}.npz" for i in scenes}
+            paths = [p for p in paths if p.name in wanted]
+        if not paths:
+            raise ValueError(f"{d}: no ranking shards")
+        tasks += [(str(p), feature_set) for p in paths]
+        block += [k] * len(paths)
     if jobs == 1:
         parts = [_shard_job(t) for t in tasks]
     else:
         with multiprocessing.get_context("spawn").Pool(jobs) as pool:
             parts = pool.map(_shard_job, tasks, chunksize=8)
+    parts = [(X, h, r, {**s, "scene_id": int(s["scene"]) + b * SCENE_BLOCK}) for (X, h, r, s), b in zip(parts, block)]
     names = feature_names(feature_set_config(feature_set))
     rows = [p for p in parts if len(p[1])]
     sizes = [len(p[1]) for p in rows]
     return RankingSet(
         X=np.concatenate([p[0] for p in rows]).reshape(-1, len(names)),
         held=np.concatenate([p[1] for p in rows]), robust=np.concatenate([p[2] for p in rows]),
-        scene=np.repeat([int(p[3]["scene"]) for p in rows], sizes),
+        scene=np.repeat([p[3]["scene_id"] for p in rows], sizes),
         cls=np.repeat([str(p[3].get("class", "?")) for p in rows], sizes),
         feature_names=tuple(names), feature_set=feature_set, summaries=[p[3] for p in parts])
 
@@ -271,14 +288,15 @@ def _data_digest(data: RankingSet) -> str:
     return h.hexdigest()[:16]
 
 
-def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config: RankerConfig = RankerConfig(),
+def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs: int = 1,
+                 config: RankerConfig = RankerConfig(),
                  holdout_share: float = 0.15, folds: int = 10, report: TextIO | None = None,
                  evaluate: bool = True, seed_model: Path | None = None,
                  holdout_scenes: int = 24, records: Path | None = None,
                  records_weight: int = 5) -> tuple[Path, dict[str, Any]]:
-    """Fit the ranking model on the shards of ``data_dir`` and write it to ``out``. The last ``holdout_share`` of
-    the scenes (by index) are held out: never fitted on, they judge the model (``evaluate_rankings``, beside
-    the logistic models), and the first ``holdout_scenes`` of them are written beside the model
+    """Fit the ranking model on the shards of ``data_dir`` (a folder or several) and write it to ``out``. The last
+    ``holdout_share`` of each folder's scenes (by index) are held out: never fitted on, they judge the model
+    (``evaluate_rankings``, beside the logistic models), and the first ``holdout_scenes`` of them are written beside the model
     (``selection.default_holdout_path``: features, labels, scenes) for the tests. With ``seed_model``, seed 001's
     19-feature logistic model fitted on the same scenes is written there too. With ``records`` (a coordinator's
     records directory) the robot's reported outcomes join the final fit (``selection.record_samples``: each
@@ -292,7 +310,8 @@ def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config
     evaluation = evaluate_rankings(fit_set, config, seed, folds, held_set) if evaluate else {}
     meta = {
         "robot": "stair2", "hand": _stair2_hand(),
-        "trained_on": {"data": str(Path(data_dir).name), "scenes": int(len(np.unique(fit_set.scene))),
+        "trained_on": {"data": ",".join(d.name for d in _data_dirs(data_dir)),
+                       "scenes": int(len(np.unique(fit_set.scene))),
                        "candidates": int(len(fit_set.held)), "held": int(fit_set.held.sum()),
                        "robust": int(fit_set.robust.sum()), "digest": _data_digest(fit_set), "seed": int(seed),
                        "holdout_from_scene": int(cut), "holdout_scenes": int(len(np.unique(held_set.scene)))},
@@ -319,20 +338,27 @@ def train_ranker(data_dir: Path, out: Path, seed: int = 0, jobs: int = 1, config
 
 
 def split_scenes(data: RankingSet, holdout_share: float, folds: int) -> tuple[RankingSet, RankingSet, int]:
-    """(the scenes fitted on, the last ``holdout_share`` of the scenes by index, the first held-out scene).
-    ``ValueError`` when the fitted scenes are too few for ``folds`` grouped folds of both labels."""
-    scenes = np.unique(data.scene)
-    n_held = int(round(len(scenes) * holdout_share))
-    cut = int(scenes[len(scenes) - n_held]) if n_held else int(scenes[-1]) + 1
-    fit_set = data.subset(np.nonzero(data.scene < cut)[0])
+    """(the scenes fitted on, the last ``holdout_share`` of each data folder's scenes by index, the first
+    held-out scene of the first folder). ``ValueError`` when the fitted scenes are too few for ``folds`` grouped
+    folds of both labels."""
+    held = np.zeros(len(data.scene), bool)
+    first_cut = None
+    for b in np.unique(data.scene // SCENE_BLOCK):
+        scenes = np.unique(data.scene[data.scene // SCENE_BLOCK == b])
+        n_held = int(round(len(scenes) * holdout_share))
+        cut = int(scenes[len(scenes) - n_held]) if n_held else int(scenes[-1]) + 1
+        held |= (data.scene // SCENE_BLOCK == b) & (data.scene >= cut)
+        first_cut = cut if first_cut is None else first_cut
+    fit_set = data.subset(np.nonzero(~held)[0])
     for label in LABELS:
         y = fit_set.label(label)
         for value in (0, 1):
             with_it = len(np.unique(fit_set.scene[y == value]))
             if with_it < folds:
-                raise ValueError(f"{len(scenes)} scenes of data: {with_it} fitted scenes have a {label}={value} "
-                                 f"candidate, {folds} grouped folds need at least {folds}; generate more scenes")
-    return fit_set, data.subset(np.nonzero(data.scene >= cut)[0]), cut
+                raise ValueError(f"{len(np.unique(data.scene))} scenes of data: {with_it} fitted scenes have a "
+                                 f"{label}={value} candidate, {folds} grouped folds need at least {folds}; "
+                                 f"generate more scenes")
+    return fit_set, data.subset(np.nonzero(held)[0]), int(first_cut)
 
 
 def _with_records(data: RankingSet, records: Path, weight: int) -> tuple[RankingSet, dict[str, Any]]:

@@ -11,7 +11,10 @@ Issue #28 item 3 (docs/training.md "The ranking model's data"). Each scene ``ind
    (``clients/simloop.py``);
 3. candidates tried in the seeded order stratified over the grasp points (``simloop.stratified_order``), each as
    a fast trial from the same reset, until ``max_trials`` simulated trials (an unreachable pre-grasp is no
-   trial and gets no label), or ``give_up_after`` trials without a held one;
+   trial and gets no label), or ``give_up_after`` trials without a held one. With a ``guide`` model, its
+   ``guide_top`` best candidates (``simloop.score_candidates``, as the service ranks them) are tried first: the
+   picks a ranker makes, the held ones and the near misses, are what a ranker must tell apart (hard examples, as
+   an active learner collects them); the summary's ``guided_rows`` counts the shard's first rows that are those;
 4. labels: ``held`` at the hand's pad friction (robot.xml's 0.8) and, for a held candidate, the same trial at
    pad friction ``low_pad_friction`` (0.5) in a second world of the same scene and seed: ``robust`` = held at
    both (Dex-Net's robustness label, here over the friction the bench's second pass uses). In clutter a label
@@ -28,6 +31,8 @@ config), so ``generate`` gives the same files for any ``jobs``, and skips the sh
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import logging
 import multiprocessing
@@ -66,6 +71,7 @@ class RankingDataConfig:
             the top: indices 7, 8, 9 of every ten at 0.3); objects: their number, inclusive range; gap: their
             placement gap range [m].
         low_pad_friction: the pad friction of the robustness trial (0 = no robustness trial).
+        guide: a selection model file whose ``guide_top`` best candidates a scene tries first ("" = none; step 3).
     """
 
     max_trials: int = 40
@@ -75,6 +81,8 @@ class RankingDataConfig:
     objects: tuple[int, int] = (3, 8)
     gap: tuple[float, float] = (0.0, 0.02)
     low_pad_friction: float = 0.5
+    guide: str = ""
+    guide_top: int = 10
 
     def __post_init__(self) -> None:
         if self.max_trials < 1 or self.max_attempts < self.max_trials or self.give_up_after < 1:
@@ -83,6 +91,10 @@ class RankingDataConfig:
             raise RankingDataError(f"clutter_share in [0, 1] and objects within [2, 10]: {self}")
         if not 0.0 <= self.gap[0] <= self.gap[1] <= 0.05 or not 0.0 <= self.low_pad_friction <= 1.0:
             raise RankingDataError(f"gap within [0, 0.05] m and low_pad_friction in [0, 1]: {self}")
+        if self.guide and not 1 <= self.guide_top <= self.max_attempts:
+            raise RankingDataError(f"guide_top must be in [1, max_attempts]: {self}")
+        if self.guide and not Path(self.guide).is_file():
+            raise RankingDataError(f"guide model {self.guide!r} is not a file")
 
     def is_clutter(self, index: int) -> bool:
         return index % 10 >= 10 - round(10 * self.clutter_share)
@@ -190,6 +202,11 @@ def scene_shard(seed: int, index: int, config: RankingDataConfig = RankingDataCo
         cands = candidates(view, robot, "full")
         order = stratified_order(np.array([c.point_index for c in cands], dtype=int),
                                  np.random.default_rng(world_seed))
+        guided: list[int] = []
+        if config.guide:
+            guided = _guided(view, cands, robot, config)
+            picked = set(guided)
+            order = np.array(guided + [int(k) for k in order if int(k) not in picked], dtype=int)
         rows: list[tuple[int, int, int, int, int]] = []  # candidate, held, lifted, failure, robust
         trials = held_count = 0
         try:
@@ -213,12 +230,38 @@ def scene_shard(seed: int, index: int, config: RankingDataConfig = RankingDataCo
                 low.close()
         summary.update(candidates=len(cands), grasp_points=len(view.perception.grasp_points), attempts=len(rows),
                        trials=trials, held=held_count,
-                       robust=sum(1 for r in rows if r[4] == 1))
+                       robust=sum(1 for r in rows if r[4] == 1),
+                       **({"guided_rows": min(len(guided), len(rows)), "guide_sha256": _guide_digest(config.guide)}
+                          if config.guide else {}))
         return _shard(view, cands, rows, robot, summary)
 
 
+@functools.lru_cache(maxsize=2)
+def _guide_model(path: str) -> Any:
+    from stairgrasp.services.selection import load_model
+
+    return load_model(path)
+
+
+@functools.lru_cache(maxsize=2)
+def _guide_digest(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _guided(view: Any, cands: Sequence[Any], robot: Any, config: RankingDataConfig) -> list[int]:
+    """The guide model's ``guide_top`` best of ``cands``, best first (the service's order: ties by index)."""
+    from stairgrasp.clients.simloop import score_candidates
+    from stairgrasp.services.selection import ranking_by_score
+
+    p = score_candidates(view, cands, robot, _guide_model(config.guide))
+    return [int(k) for k in ranking_by_score(p)[:config.guide_top]]
+
+
 def _config_dict(config: RankingDataConfig) -> dict[str, Any]:
-    return json.loads(json.dumps(asdict(config)))  # tuples as lists, as read back
+    d = json.loads(json.dumps(asdict(config)))  # tuples as lists, as read back
+    if not config.guide:  # unguided data keep the configuration they were written with
+        d.pop("guide"), d.pop("guide_top")
+    return d
 
 
 def _empty_shard(summary: dict[str, Any], robot: Any) -> Shard:
