@@ -88,6 +88,17 @@ def test_other_strategies(embedded, strategy):
     client.caller.call("adapter", "reset", p.ResetRequest(scene="table_box", seed=1), instance="stair2")
     result = client.grasp(strategy=strategy, execute=False, timeout=60.0, robot="stair2", seed=3)
     assert result.strategy.value == strategy and result.outcome.planned
+    scores = [r.score for r in result.ranking]
+    if strategy == "orthogonal" and len(scores) > 2:  # the model's P(good), not a made-up ramp
+        assert not np.allclose(scores, np.linspace(1.0, 0.5, len(scores)))
+
+
+def test_a_proposal_keeps_the_seeds_target_order_and_the_model_ranks_within_each_target():
+    from stairgrasp.services.coordinator.pipeline import proposal_order
+
+    target = np.array([0, 0, 0, 1, 1, 2, 0])
+    p_good = np.array([0.2, 0.9, 0.5, 0.1, 0.8, 0.3, 0.9])
+    np.testing.assert_array_equal(proposal_order(target, p_good), [1, 6, 2, 0, 4, 3, 5])
 
 
 def test_a_client_cloud_works_without_an_adapter(no_adapter, table_cloud):

@@ -683,3 +683,34 @@ def test_standoff_gaps_shrink_for_fingers_shorter_than_the_barretthands() -> Non
     np.testing.assert_allclose(SearchConfig().standoffs(0.0, PARALLEL_GRIPPER.max_fingertip_extension),
                                [0.0, 0.006, 0.010, 0.014], atol=1e-15)
     np.testing.assert_allclose(standoff_grid(-0.01, (0.0, 0.02), 0.05), [0.0, 0.01], atol=1e-15)
+
+
+def test_a_box_seen_from_above_and_one_side_is_completed_down_to_the_table() -> None:
+    """A single view sees a lying box's top face and its near side: their principal axes tilt towards the
+    camera. Completed down to the support plane (``complete_to_support``) the axes are the box's own again, so
+    the approach follows the paper's rule on the object, not on the view."""
+    from stairgrasp.services.search.orthogonal import complete_to_support
+
+    rng = np.random.default_rng(3)
+    table = 0.75
+    size = np.array([0.14, 0.07, 0.045])  # long along world x, middle along y, thin (height) along z
+    lo = np.array([0.6, 0.0, table]) - [size[0] / 2, size[1] / 2, 0.0]
+    top = lo + rng.uniform(0, 1, (500, 3)) * [size[0], size[1], 0.0] + [0, 0, size[2]]
+    near = lo + rng.uniform(0, 1, (300, 3)) * [size[0], 0.0, size[2]]  # the -y side, facing the camera
+    seen = np.concatenate([top, near])
+    tilted = principal_axes(seen)
+    assert abs(tilted.axes[2] @ [0, 0, 1.0]) < 0.97  # the view's thinnest axis is not the vertical
+    support = (np.array([0.0, 0.0, 1.0]), table)
+    done = principal_axes(complete_to_support(seen, support, 0.005, 8))
+    np.testing.assert_allclose(np.abs(done.axes), np.eye(3), atol=0.05)  # long x, middle y, thin z
+    targets = orthogonal_grasps(seen, GEOM, OrthogonalConfig(), support)
+    first = targets[0].T_world_palm
+    assert abs(first[:3, 1] @ [1.0, 0, 0]) > 0.99  # hand Y along the long axis
+    assert all(abs(t.T_world_palm[:3, 0] @ [0, 0, 1.0]) < 0.99 or t.axis_order[2] == 2 for t in targets)
+    # without a plane (or with no levels) the points are the seed's, as seen
+    np.testing.assert_array_equal(complete_to_support(seen, None, 0.005, 8), seen)
+    np.testing.assert_array_equal(complete_to_support(seen, support, 0.005, 0), seen)
+    with pytest.raises(SearchError, match="support plane"):
+        complete_to_support(seen, (np.zeros(3), table), 0.005, 8)
+    with pytest.raises(SearchError, match="column_layers"):
+        OrthogonalConfig(column_layers=-1)

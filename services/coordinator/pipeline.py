@@ -1,7 +1,8 @@
 """The path of one grasp request (DESIGN.md "The path of one request"), over the services' verbs.
 
 capture (or the client's cloud) -> perceive -> search (``expand``, or ``propose`` for seed 002's strategies)
--> selection's ranking (``score``: the model, or the random baseline) or the proposal's own order ->
+-> selection's ranking (``score``: the model, or the random baseline; a proposal keeps the seed's order of its
+palm targets and the model ranks each target's standoffs, spreads and openings) ->
 rehearse (optional: the request's ``rehearse`` best candidates of the target tried on the adapter's simulated
 copy of the perceived object; the first that holds there goes first) -> plan (falls back down the ranking) ->
 execute (optional). Each stage's failure is a typed error naming the stage;
@@ -27,7 +28,14 @@ from ..recorder import NullLog, RequestLog
 from ..robots import RobotCache
 from ..runtime import Caller, RemoteError
 
-__all__ = ["PipelineConfig", "Pipeline", "RequestState"]
+__all__ = ["PipelineConfig", "Pipeline", "RequestState", "proposal_order"]
+
+
+def proposal_order(target: np.ndarray, p_good: np.ndarray) -> np.ndarray:
+    """The order of a seed 002 proposal's candidates: by their palm target (``target``, (n,): its index in the
+    seed's order of preference), and within a target by the model's P(good) (``p_good``, (n,)), highest
+    first; ties in candidate order."""
+    return np.lexsort((np.arange(len(target)), -np.asarray(p_good, np.float64), np.asarray(target, np.int64)))
 
 log = logging.getLogger(__name__)
 
@@ -228,17 +236,17 @@ class Pipeline:
 
         # ranking
         left = self._check(state, budget, "score")
-        if request.strategy in (p.Strategy.COMPARATIVE, p.Strategy.RANDOM):
-            ranker = "model" if request.strategy == p.Strategy.COMPARATIVE else "random"
-            score = p.ScoreRequest(cloud=scene.cloud, candidates=candidates, robot=robot, ranker=ranker,
-                                   seed=request.seed, labels=scene.labels)
-            scores = timed("score", lambda: self._call("selection", "score", score, left, state, p.Scores,
-                                                       "score"))
-            p_good = np.asarray(scores.p_good, dtype=np.float64)
-            order = np.asarray(scores.order, dtype=np.int64)
-        else:  # the proposal order is the seed's order of preference
-            order = np.arange(n)
-            p_good = np.linspace(1.0, 0.5, n) if n > 1 else np.ones(1)
+        ranker = "random" if request.strategy == p.Strategy.RANDOM else "model"
+        score = p.ScoreRequest(cloud=scene.cloud, candidates=candidates, robot=robot, ranker=ranker,
+                               seed=request.seed, labels=scene.labels)
+        scores = timed("score", lambda: self._call("selection", "score", score, left, state, p.Scores, "score"))
+        p_good = np.asarray(scores.p_good, dtype=np.float64)
+        order = np.asarray(scores.order, dtype=np.int64)
+        if request.strategy not in (p.Strategy.COMPARATIVE, p.Strategy.RANDOM):
+            # a proposal keeps the seed's order of its palm targets (``source_point``: the target's index); the
+            # model orders the standoffs, spreads and openings of each target (docs/architecture.md "Seed 002's
+            # planners")
+            order = proposal_order(np.asarray(candidates.source_point, dtype=np.int64), p_good)
         progress("score", 0.6, f"best P(good) {p_good[order[0]]:.2f}")
 
         # rehearse (optional)

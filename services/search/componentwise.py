@@ -182,8 +182,9 @@ def best_component(points_world: np.ndarray, config: ComponentwiseConfig = Compo
 
 
 def componentwise_grasps(points_world: np.ndarray, hand_geom: HandGeometry,
-                         config: ComponentwiseConfig = ComponentwiseConfig(), seed: int = 0
-                         ) -> tuple[Component, list[PalmTarget]]:
-    """The component and the orthogonal planner's targets on it (see ``orthogonal_grasps``)."""
+                         config: ComponentwiseConfig = ComponentwiseConfig(), seed: int = 0,
+                         support: tuple[np.ndarray, float] | None = None) -> tuple[Component, list[PalmTarget]]:
+    """The component and the orthogonal planner's targets on it (see ``orthogonal_grasps``; ``support``: the
+    support plane the component's points are completed down to)."""
     component = best_component(points_world, config, seed)
-    return component, orthogonal_grasps(component.points, hand_geom, config.orthogonal)
+    return component, orthogonal_grasps(component.points, hand_geom, config.orthogonal, support)

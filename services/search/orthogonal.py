@@ -54,6 +54,11 @@ class OrthogonalConfig:
         far_side_tol: an approach is kept when ``out . (away - up) >= -far_side_tol`` (away = horizontal unit
             from the base to the midpoint): from the robot's side, from above, or sideways.
         min_points: fewest points to plan on.
+        column_cell, column_layers: with a support plane, the axes and the palmar distance are taken of the
+            object completed down to it (``complete_to_support``: the footprint in ``column_cell`` [m] squares,
+            each a column of ``column_layers`` points): a single view sees an object's top and near side only,
+            and the axes of those alone tilt towards the camera (docs/architecture.md "Seed 002's planners").
+            ``column_layers`` 0: the seed's rule on the points as seen.
     """
 
     axis_orders: tuple[tuple[int, int, int], ...] = _DEFAULT_ORDERS
@@ -62,8 +67,13 @@ class OrthogonalConfig:
     max_out_up: float = 0.2
     far_side_tol: float = 0.25
     min_points: int = 3
+    column_cell: float = 0.005
+    column_layers: int = 8
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.column_cell) and self.column_cell > 0.0) or not 0 <= self.column_layers <= 64:
+            raise SearchError(f"column_cell must be a positive length [m] and column_layers in [0, 64], got "
+                              f"{self.column_cell}, {self.column_layers}")
         valid = set(permutations(range(3)))
         if not self.axis_orders or any(tuple(o) not in valid for o in self.axis_orders):
             raise SearchError(f"axis_orders must be non-empty permutations of (0, 1, 2), got {self.axis_orders}")
@@ -127,18 +137,58 @@ def principal_axes(points_world: np.ndarray) -> PrincipalAxes:
     return PrincipalAxes(centroid=centroid, axes=axes, std=sv / np.sqrt(len(p)))
 
 
+def complete_to_support(points_world: np.ndarray, support: tuple[np.ndarray, float] | None,
+                        cell: float, layers: int) -> np.ndarray:
+    """The object as a column down to the support plane (``support``: normal (3,), offset [m], the plane
+    ``n . x = offset``): the points' footprint on the plane in ``cell``-sized squares, each filled from the plane
+    to the highest point above it with ``layers`` evenly spaced points at the square's mean position, so that
+    every part of the object weighs by its volume, not by how many points the camera saw of it. The points as
+    they are without a plane, with ``layers`` 0, or when none lies above the plane."""
+    p = np.asarray(points_world, dtype=float)
+    if support is None or layers == 0:
+        return p
+    n = np.asarray(support[0], dtype=float)
+    norm = float(np.linalg.norm(n))
+    if not (n.shape == (3,) and np.all(np.isfinite(n)) and norm > 0 and np.isfinite(support[1])):
+        raise SearchError(f"the support plane needs a finite non-zero normal and offset, got {support}")
+    n = n / norm
+    h = p @ n - float(support[1]) / norm
+    keep = h > 0.0
+    if not keep.any():
+        return p
+    p, h = p[keep], h[keep]
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    cells = np.floor(np.column_stack([p @ u, p @ v]) / cell).astype(np.int64)
+    _, which = np.unique(cells, axis=0, return_inverse=True)
+    which = which.reshape(-1)
+    k = int(which.max()) + 1
+    top = np.zeros(k)
+    np.maximum.at(top, which, h)
+    count = np.bincount(which, minlength=k).astype(float)
+    foot = np.zeros((k, 3))
+    np.add.at(foot, which, p - h[:, None] * n)
+    foot /= count[:, None]
+    f = (np.arange(layers) + 0.5) / layers
+    return (foot[:, None, :] + (top[:, None] * f[None, :])[:, :, None] * n).reshape(-1, 3)
+
+
 def orthogonal_grasps(
-    points_world: np.ndarray, hand_geom: HandGeometry, config: OrthogonalConfig = OrthogonalConfig()
+    points_world: np.ndarray, hand_geom: HandGeometry, config: OrthogonalConfig = OrthogonalConfig(),
+    support: tuple[np.ndarray, float] | None = None,
 ) -> list[PalmTarget]:
     """Target palm poses for the segment's (N, 3) world points, in order of preference (see module doc).
 
     The hand geometry enters through the palm frame: its origin is the palm surface, so the palm is placed at
-    the points' extent; ``config.standoff`` adds clearance.
+    the points' extent; ``config.standoff`` adds clearance. ``support``: the support plane (unit normal,
+    offset) the points are completed down to (``config.column_cell``, ``column_layers``), or None.
     """
     del hand_geom  # the palmar distance depends on the hand only through the palm frame's origin
     p = np.asarray(points_world, dtype=float)
     if len(p) < config.min_points:
         raise SearchError(f"orthogonal planner needs >= {config.min_points} points, got {len(p)}")
+    p = complete_to_support(p, support, config.column_cell, config.column_layers)
     pa = principal_axes(p)
     mid = pa.centroid
     up = np.array([0.0, 0.0, 1.0])

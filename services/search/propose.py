@@ -57,7 +57,8 @@ class Proposal:
 def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, strategy: ProposalStrategy,
             config: SearchConfig = SearchConfig(), seed: int = 0,
             orthogonal: OrthogonalConfig = OrthogonalConfig(),
-            componentwise: ComponentwiseConfig = ComponentwiseConfig()) -> Proposal:
+            componentwise: ComponentwiseConfig = ComponentwiseConfig(),
+            support: tuple[np.ndarray, float] | None = None) -> Proposal:
     """Candidates proposed by a seed 002 strategy for one object.
 
     Args:
@@ -70,6 +71,8 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
         orthogonal: the orthogonal planner's settings, which both strategies end in; its
             ``base_position_world`` is set from the robot's base (``componentwise.orthogonal`` is replaced).
         componentwise: the componentwise strategy's settings.
+        support: the support plane (unit normal (3,), offset [m]) the planners complete the points down to
+            (``OrthogonalConfig.column_layers``), or None.
 
     Raises:
         SearchError: the strategy is unknown, or its planner cannot plan on these points (too few, not finite).
@@ -80,9 +83,9 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
     ortho = replace(orthogonal, base_position_world=tuple(map(float, model.T_world_base[:3, 3])))
     component: Component | None = None
     if strategy == "orthogonal":
-        targets = orthogonal_grasps(points_world, geom, ortho)
+        targets = orthogonal_grasps(points_world, geom, ortho, support)
     else:
         component, targets = componentwise_grasps(points_world, geom, replace(componentwise, orthogonal=ortho),
-                                                  seed=seed)
+                                                  seed=seed, support=support)
     result = configure_poses(stack_poses(targets), obstacle, model, config, object_points=points_world)
     return Proposal(targets=tuple(targets), component=component, result=result)

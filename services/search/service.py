@@ -78,7 +78,10 @@ class SearchHandler:
         points = np.asarray(scene.cloud.points, np.float64)[np.asarray(scene.labels) == segment]
         obstacle, ms_occupancy = _obstacle(scene)
         try:
-            proposal = propose(points, obstacle, robot.model, request.strategy, self.config, seed=request.seed)
+            support = None if scene.plane is None else (np.asarray(scene.plane.normal, np.float64),
+                                                        float(scene.plane.offset))
+            proposal = propose(points, obstacle, robot.model, request.strategy, self.config, seed=request.seed,
+                               support=support)
         except SearchError as e:
             raise p.ProtocolError(p.ErrorCode.NO_CANDIDATES, f"{request.strategy} planner: {e}",
                                   stage="propose") from None
