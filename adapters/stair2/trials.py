@@ -25,6 +25,19 @@ out of the hand"):
 An object counts as lifted/held when a hand geom touches it, the table does not, and its lowest point is at
 least ``min_clearance`` (5 cm) above the table top. In clutter any one object held counts (seed 000 6.4).
 
+That is the default test, ``TrialConfig(test="lift_shake")``. ``test="raise_lower"`` is seed 002's instead
+(section II-C step 8: "the object was raised up and lowered down over the course of ten seconds"; "if the
+object fell or was not successfully grasped, the trial was deemed a failure"), the same in both modes: after
+the close the palm rises ``lift_height`` (15 cm) in ``raise_s`` (5 s) from where it is when the hand has closed
+(step 4's lift starts from the servos' reference, which is below the palm when fingertips on the table stopped
+the approach), and on until the object is clear as in step 4, at the same pace; after a short settle the
+object must be in the hand and clear of the table (``lifted``, judged as above); then the palm comes down
+``lower_height`` (10 cm) in ``lower_s`` (5 s) and, after a short settle, the object must still be in the hand
+and off the table (``held``: a hand geom touches it, the table does not, its lowest point is above the table
+top). The palm ends 5 cm above where it was when the hand had closed, so an object that rested on the table
+when grasped and has neither slipped nor turned in the hand hangs 5 cm clear: one still off the table is held
+by the hand, not put down. No hold, no shake.
+
 The lift and shake are resolved-rate control on a kinematic reference: each control tick a damped
 least-squares step (MuJoCo's site Jacobian) moves the reference joint vector towards the moving palm target,
 with a null-space pull towards the current configuration, clipped to the joint limits; the servos track the
@@ -53,6 +66,7 @@ __all__ = [
     "ArmKinematics",
     "Grasp",
     "JointTrajectory",
+    "TRIAL_TESTS",
     "TrialConfig",
     "TrialError",
     "TrialResult",
@@ -66,11 +80,18 @@ class TrialError(ValueError):
     """A trial's inputs are malformed (shapes, limits, times)."""
 
 
+TRIAL_TESTS = ("lift_shake", "raise_lower")
+"""How a grasp is judged: ``lift_shake`` (the default: lift, hold, shake; seed 000 section 3.2 and DESIGN.md) or
+``raise_lower`` (seed 002 section II-C: raised up and lowered down over ten seconds)."""
+
+
 @dataclass(frozen=True)
 class TrialConfig:
-    """Trial settings (DESIGN.md: lift 15 cm, hold 2 s, then shake).
+    """Trial settings (DESIGN.md: lift 15 cm, hold 2 s, then shake; or seed 002's raise and lower).
 
     Attributes:
+        test: how the grasp is judged, one of ``TRIAL_TESTS`` (module docstring): ``lift_shake`` (default) or
+            ``raise_lower`` (seed 002's).
         approach_distance: pre-grasp offset back along out [m] (10 cm).
         approach_speed: palm speed on the approach [m/s].
         close_timeout_s: longest the fingers may take to stop [s].
@@ -82,7 +103,12 @@ class TrialConfig:
         shake_s, shake_hz, shake_roll, shake_sway: shake duration [s], frequency [Hz], wrist roll amplitude
             about out [rad], sideways palm amplitude along world y [m].
         settle_s: still time before each judgement and after the trajectory [s].
-        min_clearance: the object's lowest point must be this far above the table top [m].
+        min_clearance: the object's lowest point must be this far above the table top [m] (after the lift;
+            in ``raise_lower``, at the top of the raise).
+        raise_s, lower_height, lower_s: ``raise_lower`` only: the raise of ``lift_height`` takes ``raise_s``
+            [s] (the steps on until clear go at its pace); the palm then comes down ``lower_height`` [m] (at
+            most ``lift_height``) in ``lower_s`` [s] (seed 002: "over the course of ten seconds": 5 s up, 5 s
+            down).
         control_every: physics steps per resolved-rate tick.
         damping: damped least-squares lambda [m, rad].
         max_joint_speed: joint trajectories faster than this are refused [rad/s] (robot entry: 2 rad/s).
@@ -104,16 +130,26 @@ class TrialConfig:
     shake_sway: float = 0.03
     settle_s: float = 0.2
     min_clearance: float = 0.05
+    test: str = "lift_shake"
+    raise_s: float = 5.0
+    lower_height: float = 0.10
+    lower_s: float = 5.0
     control_every: int = 4
     damping: float = 0.02
     max_joint_speed: float = 2.0
     hand: HandControlConfig = field(default_factory=HandControlConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.test, str) or self.test not in TRIAL_TESTS:
+            raise TrialError(f"test must be one of {TRIAL_TESTS}, got {self.test!r}")
         require_positive(self, ("approach_distance", "approach_speed", "close_timeout_s", "lift_height", "lift_s",
-                                "shake_hz", "min_clearance", "damping", "max_joint_speed"), TrialError)
-        require_non_negative(self, ("hold_s", "fast_hold_s", "shake_s", "shake_roll", "shake_sway", "settle_s"),
-                             TrialError)
+                                "shake_hz", "min_clearance", "damping", "max_joint_speed", "raise_s", "lower_s"),
+                         TrialError)
+        require_non_negative(self, ("hold_s", "fast_hold_s", "shake_s", "shake_roll", "shake_sway", "settle_s",
+                                    "lower_height"), TrialError)
+        if self.test == "raise_lower" and not self.lower_height <= self.lift_height:
+            raise TrialError(f"lower_height ({self.lower_height}) must be <= lift_height ({self.lift_height}) in "
+                             "the raise_lower test: the palm may not come down below where the hand closed")
         require_at_least(self, ("control_every",), 1, TrialError)
         if not self.max_lift_height >= self.lift_height:
             raise TrialError(f"max_lift_height ({self.max_lift_height}) must be >= lift_height ({self.lift_height})")
@@ -222,10 +258,11 @@ class TrialResult:
         held: it was still held after the shake.
         object: the name of the object in the hand after the lift (None if none was).
         clearance_lift, clearance_shake: that object's lowest point above the table top after the hold and
-            after the shake [m] (nan when there is no such object).
+            after the shake [m] (``raise_lower``: at the top of the raise and at the end of the lowering; nan
+            when there is no such object).
         fingers_in_contact: fingers touching an object when the hand had closed (0..3).
-        failure: the first stage that failed (``pregrasp``, ``trajectory``, ``close``, ``lift``, ``shake``),
-            None when held.
+        failure: the first stage that failed (``pregrasp``, ``trajectory``, ``close``, ``lift``, then ``shake``
+            or, in ``raise_lower``, ``lower``), None when held.
         mode: ``fast`` or ``full``; sim_time: simulated seconds the trial took.
         palm_path: (N, 4) rows (t [s] from the trial's start, palm x, y, z in the world [m]), the measured
             palm at every control tick from the pre-grasp on (for recording and review).
@@ -234,6 +271,7 @@ class TrialResult:
             (None when the approach reached the close pose untouched).
         approach_shortfall: how far the palm stopped from the close pose when the hand began to close [m]
             (nan when the approach was not run).
+        test: the test that judged it (``TrialConfig.test``).
     """
 
     lifted: bool
@@ -249,6 +287,7 @@ class TrialResult:
     T_world_palm_close: np.ndarray = field(default_factory=lambda: np.full((4, 4), np.nan))
     approach_contact: str | None = None
     approach_shortfall: float = math.nan
+    test: str = "lift_shake"
 
 
 def _rot_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -417,11 +456,14 @@ class _Trial:
                 on_table[obj[hit & (g[:, b] == self._table)]] = True
         return by_hand, on_table
 
-    def in_hand(self) -> tuple[int | None, float]:
-        """The object held clear of the table (index, its clearance [m]), or (None, best clearance)."""
+    def in_hand(self, min_clearance: float | None = None) -> tuple[int | None, float]:
+        """The object held clear of the table (index, its clearance [m]), or (None, best clearance); clear means
+        touched by the hand, not by the table, and at least ``min_clearance`` [m] (default the config's) above
+        it."""
         by_hand, on_table = self.contacts()
         clearance = self.w.object_lowest_z() - self.w.table_top_z
-        ok = by_hand & ~on_table & (clearance >= self.cfg.min_clearance)
+        need = self.cfg.min_clearance if min_clearance is None else min_clearance
+        ok = by_hand & ~on_table & (clearance >= need)
         if ok.any():
             k = int(np.argmax(np.where(ok, clearance, -np.inf)))
             return k, float(clearance[k])
@@ -479,6 +521,23 @@ def _solve_approach(kin: ArmKinematics, q_grasp: np.ndarray, T_grasp: np.ndarray
     return np.stack(nodes[::-1]), ok
 
 
+def _lift_until_clear(tr: _Trial, T_low: np.ndarray, rise_s: float) -> float:
+    """The palm straight up ``lift_height`` from ``T_low`` in ``rise_s`` [s], then on in ``lift_step`` steps at
+    the same pace while the object in the hand is not clear of the table, to ``max_lift_height`` at most.
+    Returns how far it rose [m]."""
+    cfg = tr.cfg
+    up = np.array([0.0, 0.0, cfg.lift_height])
+    tr.move_palm(lambda s: _shifted(T_low, _smooth(s) * up), rise_s, tr.q_ref.copy())
+    risen = cfg.lift_height
+    while risen < cfg.max_lift_height - 1e-9 and tr.hanging():  # on up until clear of the table
+        step = min(cfg.lift_step, cfg.max_lift_height - risen)
+        base = _shifted(T_low, np.array([0.0, 0.0, risen]))
+        tr.move_palm(lambda s, b=base, h=step: _shifted(b, np.array([0.0, 0.0, _smooth(s) * h])),
+                     rise_s * step / cfg.lift_height, tr.q_ref.copy())
+        risen += step
+    return risen
+
+
 def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig(), fast: bool = True,
               trajectory: JointTrajectory | None = None) -> TrialResult:
     """Execute one grasp in ``world`` from its current state and judge it.
@@ -520,7 +579,7 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
         path = np.array(tr.path, dtype=np.float64).reshape(-1, 4)
         path.flags.writeable = False
         return TrialResult(lifted, held, name, c_lift, c_shake, fingers, failure, mode,
-                           float(world.data.time) - tr.t0, path, T_close, touched, shortfall)
+                           float(world.data.time) - tr.t0, path, T_close, touched, shortfall, cfg.test)
 
     T_close, touched, shortfall = np.full((4, 4), np.nan), None, math.nan
     traj = None
@@ -571,21 +630,25 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
         t_close += cfg.control_every * tr.dt
     fingers = tr.fingers_in_contact()
 
-    # lift straight up, hold
+    # lift straight up (seed 002's raise: at its pace), on until clear; hold (seed 002: a settle)
+    seed_002 = cfg.test == "raise_lower"
+    if seed_002:  # the raise starts where the palm is (fingers on the table may have stopped it above q_ref)
+        tr.q_ref = world.q_arm()
     T_low = kin.palm_pose(tr.q_ref)
-    up = np.array([0.0, 0.0, cfg.lift_height])
-    tr.move_palm(lambda s: _shifted(T_low, _smooth(s) * up), cfg.lift_s, tr.q_ref.copy())
-    risen = cfg.lift_height
-    while risen < cfg.max_lift_height - 1e-9 and tr.hanging():  # on up until clear of the table
-        step = min(cfg.lift_step, cfg.max_lift_height - risen)
-        base = _shifted(T_low, np.array([0.0, 0.0, risen]))
-        tr.move_palm(lambda s, b=base, h=step: _shifted(b, np.array([0.0, 0.0, _smooth(s) * h])),
-                     cfg.lift_s * step / cfg.lift_height, tr.q_ref.copy())
-        risen += step
-    tr.hold(cfg.fast_hold_s if fast else cfg.hold_s)
+    rise_s = cfg.raise_s if seed_002 else cfg.lift_s
+    risen = _lift_until_clear(tr, T_low, rise_s)
+    tr.hold(cfg.settle_s if seed_002 else cfg.fast_hold_s if fast else cfg.hold_s)
     obj, c_lift = tr.in_hand()
     if obj is None:
         return result(False, False, None, c_lift, math.nan, fingers, "close" if fingers < 2 else "lift")
+
+    if seed_002:  # lower down, settle: still in the hand and off the table?
+        T_top, q_top = _shifted(T_low, np.array([0.0, 0.0, risen])), tr.q_ref.copy()
+        down = np.array([0.0, 0.0, -cfg.lower_height])
+        tr.move_palm(lambda s: _shifted(T_top, _smooth(s) * down), cfg.lower_s, q_top)
+        tr.move_palm(lambda s: _shifted(T_top, down), cfg.settle_s, q_top)
+        obj2, c_end = tr.in_hand(0.0)  # off the table, in the hand
+        return result(True, obj2 is not None, obj, c_lift, c_end, fingers, None if obj2 is not None else "lower")
 
     # shake: wrist roll about out and a sideways sway, under a smooth envelope
     T_high = kin.palm_pose(tr.q_ref)

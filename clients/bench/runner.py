@@ -19,6 +19,12 @@ scenes are ``Scene`` objects already. One trial kind per suite need:
 - ``ablation``: like ``grasp`` with the trial's search mode, and first the candidate set of that mode computed
   on the same capture as the services compute it (``clients/simloop.py``), ``sample`` of its candidates tried
   as fast trials from the same reset (the share of good candidates, seed 000 section 6.1).
+
+A suite may judge its trials by another test than the adapter's default (``run_trials(trial=...)``, a
+``TrialConfig``: it judges the executed grasps and the fast trials) and by a second test beside it
+(``second_trial=...``): the executed plan (the request's trajectory, its pre-grasp and close pose) once more in
+a second simulated robot reset to the same scene and seed, judged by that test (the record's ``second``: test,
+executed, lifted, held, failure). The physics up to the close is the same, so both tests judge one grasp.
 """
 
 from __future__ import annotations
@@ -90,12 +96,21 @@ class Trial:
 class BenchWorker:
     """Every service and the simulated robot on one embedded session (a context manager)."""
 
-    def __init__(self, robot: str = "stair2", selection_model: str | None = None, rehearse: int = 0) -> None:
+    def __init__(self, robot: str = "stair2", selection_model: str | None = None, rehearse: int = 0,
+                 trial: Any = None, second_trial: Any = None) -> None:
+        from stairgrasp.adapters.stair2.trials import TrialConfig
+
         if robot != "stair2":
             raise ValueError(f"the benchmark simulates robot 'stair2' only, got {robot!r}")
+        for name, cfg in (("trial", trial), ("second_trial", second_trial)):
+            if cfg is not None and not isinstance(cfg, TrialConfig):
+                raise TypeError(f"{name} must be a TrialConfig or None, got {type(cfg).__name__}")
         self.robot = robot
         self.selection_model = selection_model
         self.rehearse = rehearse
+        self.trial = trial  # how the adapter judges an executed grasp (None: its default)
+        self.second_trial = second_trial  # a second test of the executed plan, in a second world (None: none)
+        self.second: Any = None
         self._stack = ExitStack()
 
     def __enter__(self) -> "BenchWorker":
@@ -104,12 +119,18 @@ class BenchWorker:
         from stairgrasp.clients.wiring import DEFAULT_SERVICES, embedded_services
         from stairgrasp.services.recorder import Recorder
         from stairgrasp.services.runtime import NodeConfig, open_session
+        from stairgrasp.adapters.stair2.service import SimAdapter, SimAdapterConfig
         from stairgrasp.services.selection.service import SelectionServiceConfig
 
         config = NodeConfig(mode="embedded", workers=2)
-        configs = {} if self.selection_model is None else {
+        configs: dict[str, Any] = {} if self.selection_model is None else {
             "selection": SelectionServiceConfig(model=Path(self.selection_model))}
+        if self.trial is not None:
+            configs["adapter"] = SimAdapterConfig(trial=self.trial)
         try:
+            if self.second_trial is not None:
+                self.second = SimAdapter(trial=self.second_trial)
+                self._stack.callback(self.second.close)
             session = self._stack.enter_context(open_session(config))
             started = embedded_services(self._stack, session, config, Recorder(None), configs, instance="bench")
             self.adapter_service = started[list(DEFAULT_SERVICES).index("adapter")]
@@ -130,7 +151,8 @@ class BenchWorker:
             self.adapter.world.reset(scene, seed=seed)
 
     def _grasp(self, trial: Trial, seed: int) -> tuple[dict[str, Any], Any]:
-        """One request with execution: its record (JSON-friendly) and the chosen ``Candidate`` (or None)."""
+        """One request with execution: its record (JSON-friendly) and the ``GraspResult`` (None when the request
+        failed)."""
         from stairgrasp.clients.client import GraspError
 
         world = self.adapter.world
@@ -167,7 +189,7 @@ class BenchWorker:
             up = np.nonzero(lowest > world.table_top_z + 0.05)[0]
             if o.held and up.size:
                 rec["held_object"] = world.object_names[int(up[np.argmax(lowest[up])])]
-        return rec, result.chosen
+        return rec, result
 
     def _fast_check(self, trial: Trial, chosen: Any) -> bool | None:
         """Whether the chosen grasp holds in a fast trial (the arm placed at the pre-grasp, no trajectory) from
@@ -182,8 +204,30 @@ class BenchWorker:
         grasp = as_grasp(SimpleNamespace(q_arm=np.asarray(chosen.q)[:self.adapter.n_arm], spread=chosen.spread,
                                          opening=float(chosen.opening)))
         with self.adapter.lock:
-            (_, r), = try_candidates(self.adapter.world, trial.world_seed, [grasp], scene=trial.scene)
+            (_, r), = try_candidates(self.adapter.world, trial.world_seed, [grasp], scene=trial.scene,
+                                     config=self.trial)
         return bool(r.held)
+
+    def _second_test(self, trial: Trial, result: Any) -> dict[str, Any] | None:
+        """The executed plan once more in the second world, reset to the trial's scene and seed, judged by
+        ``second_trial``: {test, executed, lifted, held, failure}; None without a plan to execute."""
+        from stairgrasp import protocol as p
+        from stairgrasp.services.recorder import NullLog
+        from stairgrasp.services.runtime import CallContext
+
+        traj = None if result is None else result.trajectory
+        if traj is None or result.chosen is None or not {"approach", "close"} <= set(traj.segments):
+            return None
+        request = p.ExecuteRequest(trajectory=traj, approach_at=traj.segments["approach"][0],
+                                   close_at=traj.segments["close"][0], spread=result.chosen.spread,
+                                   opening=float(result.chosen.opening))
+        ctx = CallContext("adapter", self.robot, "execute", f"bench-second-{trial.index}", None, NullLog())
+        with self.second.lock:
+            self.second.world.reset(trial.scene, seed=trial.world_seed)
+        report = self.second.execute(request, ctx)
+        failure = None if report.held else report.message.split("failed at ", 1)[-1]
+        return {"test": self.second_trial.test, "executed": bool(report.executed), "lifted": bool(report.lifted),
+                "held": bool(report.held), "failure": failure}
 
     def _take_out(self, names: list[str]) -> None:
         """Take objects out of the world, the arm home and the hand open; let things settle."""
@@ -223,8 +267,10 @@ class BenchWorker:
             out.update(self._candidate_share(trial))
         if trial.kind in ("grasp", "ablation"):
             self.reset(trial.scene, trial.world_seed)
-            rec, chosen = self._grasp(trial, trial.request_seed)
-            out.update(rec, fast_held=self._fast_check(trial, chosen))
+            rec, result = self._grasp(trial, trial.request_seed)
+            out.update(rec, fast_held=self._fast_check(trial, None if result is None else result.chosen))
+            if self.second is not None:
+                out["second"] = self._second_test(trial, result) if rec["executed"] else None
             return out
         # declutter
         self.reset(trial.scene, trial.world_seed)
@@ -283,10 +329,10 @@ class Progress:
 
 
 def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, outbox: Any,
-                 rehearse: int = 0) -> None:
+                 rehearse: int = 0, trial: Any = None, second_trial: Any = None) -> None:
     logging.basicConfig(level=logging.WARNING)
     try:
-        with BenchWorker(robot, selection_model, rehearse) as worker:
+        with BenchWorker(robot, selection_model, rehearse, trial, second_trial) as worker:
             for t in trials:
                 outbox.put(("ok", worker.run(t)))
     except BaseException:
@@ -294,9 +340,12 @@ def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, o
 
 
 def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", selection_model: str | None = None,
-               label: str = "bench", progress: bool = True, rehearse: int = 0) -> list[dict[str, Any]]:
+               label: str = "bench", progress: bool = True, rehearse: int = 0, trial: Any = None,
+               second_trial: Any = None) -> list[dict[str, Any]]:
     """Run trials on ``jobs`` workers (spawned processes; in this process when ``jobs == 1``); the records in
-    trial-index order. ``rehearse``: every request's ``rehearse`` field."""
+    trial-index order. ``rehearse``: every request's ``rehearse`` field. ``trial``: the ``TrialConfig`` that
+    judges the executed grasps and the fast trials (None: the default test); ``second_trial``: a second test of
+    each executed plan in a second world (the records' ``second``; module docstring)."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     indices = [t.index for t in trials]
@@ -305,7 +354,7 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     bar = Progress(label, len(trials)) if progress else None
     records: list[dict[str, Any]] = []
     if jobs == 1 or len(trials) <= 1:
-        with BenchWorker(robot, selection_model, rehearse) as worker:
+        with BenchWorker(robot, selection_model, rehearse, trial, second_trial) as worker:
             for t in trials:
                 records.append(worker.run(t))
                 if bar:
@@ -314,8 +363,8 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     ctx = multiprocessing.get_context("spawn")
     inbox = ctx.Queue()
     shards = [[t for k, t in enumerate(trials) if k % jobs == w] for w in range(min(jobs, len(trials)))]
-    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox, rehearse),
-                             daemon=True) for s in shards]
+    procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox, rehearse, trial,
+                                                    second_trial), daemon=True) for s in shards]
     for pr in procs:
         pr.start()
     try:
