@@ -279,10 +279,15 @@ DECLUTTER_LAYOUTS: dict[str, tuple[ObjectClass, ...]] = {
 DECLUTTER_GAP = {"pile": 0.005, "packed": 0.015}
 
 # ------------------------------------------------------------------------------------------------------------
-# seed 002 Table I: 19 hand-sized objects
+# seed 002 Table I: 19 hand-sized objects. Section II-C: "all objects considered were of appropriate size for the
+# Barrett Hand, such that pinching or caging grasps would not be required" (IV-C: none "too small to be grasped
+# by the BarrettHand power grasps"): every stand-in rests in a pose the hand wraps (tests/test_seed002_objects.py;
+# docs/simulation.md "Seed 002's objects" gives each one's sizes, mass and why)
 
 
 def _wood(kind: str) -> Builder:
+    """A piece of the seed's constructed wood (objects 1, 2, 16, 17: "explicitly constructed to have
+    appendages"): bars 14-18 cm long of 3.5-4.5 x 3-4 cm lumber, 500-700 kg/m^3."""
     def build(r: np.random.Generator) -> dict[str, Any]:
         return _obj({"type": kind, "length": _u(r, 0.14, 0.18), "width": _u(r, 0.035, 0.045),
                      "thickness": _u(r, 0.03, 0.04)}, _u(r, 500, 700), _u(r, 0.6, 0.8), (0.75, 0.55, 0.3, 1))
@@ -290,9 +295,11 @@ def _wood(kind: str) -> Builder:
 
 
 # seed 002 section II-C: objects "with significantly varying axis components in the axis perpendicular to the
-# table were tested as separate objects" (the U apart from the C): the U stands upright on its base bar, arms up
-# (roll pi/2 about its base's axis); the tri-corner stands on the ends of its three bars, corner up (its
-# diagonal (1, 1, 1) turned to -z: roll pi/4, then pitch pi - atan(1 / sqrt 2))
+# table were tested as separate objects" (the U apart from the C): the L stands on its foot, post up (III-A: "the
+# 'foot' at the bottom of the object"; roll pi/2 turns its arm along y up); the C lies flat; the U stands on its
+# base bar, arms up (roll pi/2); the tri-corner stands on the ends of its three bars, corner up (its diagonal
+# (1, 1, 1) turned to -z: roll pi/4, then pitch pi - atan(1 / sqrt 2))
+UPRIGHT_L = {"roll": round(np.pi / 2, 6), "pitch": 0.0}
 UPRIGHT_U = {"roll": round(np.pi / 2, 6), "pitch": 0.0}
 UPRIGHT_TRI_CORNER = {"roll": round(np.pi / 4, 6), "pitch": round(float(np.pi - np.arctan(1.0 / np.sqrt(2.0))), 6)}
 
@@ -312,8 +319,66 @@ def _shape(shape: Callable[[np.random.Generator], dict[str, Any]], density: tupl
     return build
 
 
+def _rod(p0: tuple[float, float], p1: tuple[float, float], width: float, height: float) -> list[list[float]]:
+    """A rod lying on z = 0 from p0 to p1 [m] (x, y), its cross-section an octagon ``width`` across and ``height``
+    tall (a rectangle with its edges cut at a quarter of the smaller side): a convex part's 16 vertices."""
+    a, b = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
+    d = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-d[1], d[0]])
+    c = 0.25 * min(width, height)
+    w, h = width / 2.0, height
+    section = [(-w, c), (-w + c, 0.0), (w - c, 0.0), (w, c), (w, h - c), (w - c, h), (-w + c, h), (-w, h - c)]
+    return [[round(float(q[0] + u * n[0]), 5), round(float(q[1] + u * n[1]), 5), round(z, 5)]
+            for q in (a, b) for u, z in section]
+
+
+def _blob(centre: tuple[float, float], radii: tuple[float, float, float]) -> list[list[float]]:
+    """An ellipsoid resting on z = 0 at ``centre`` (x, y) [m] with semi-axes ``radii`` [m]: a convex part of 38
+    vertices (6 latitude rings of 6 and the poles)."""
+    (x, y), (a, b, c) = centre, radii
+    v = [[x, y, 0.0], [x, y, 2.0 * c]]
+    for lat in np.linspace(-np.pi / 2, np.pi / 2, 8)[1:-1]:
+        for lon in np.linspace(0.0, 2.0 * np.pi, 6, endpoint=False) + (lat * 3.0):
+            v.append([x + a * np.cos(lat) * np.cos(lon), y + b * np.cos(lat) * np.sin(lon), c + c * np.sin(lat)])
+    return [[round(float(q), 5) for q in p] for p in v]
+
+
+def _phone(r: np.random.Generator) -> dict[str, Any]:
+    """A cordless phone handset lying on its back: 15-18 x 4.8-5.4 cm, 3.2-3.8 cm thick, 0.13-0.18 kg (a
+    smartphone 1 cm thick would need the pinch the seed rules out)."""
+    shape = {"type": "box", "size": [_u(r, 0.048, 0.054), _u(r, 0.15, 0.18), _u(r, 0.032, 0.038)]}
+    return _massive(shape, _u(r, 0.13, 0.18), _u(r, 0.6, 0.8), (0.1, 0.1, 0.15, 1))
+
+
+def _slingshot(r: np.random.Generator) -> dict[str, Any]:
+    """A hardwood slingshot lying flat: a handle 9-11 cm long, 2.6-3.2 cm across and as thick (a hand's grip),
+    and a fork of two 7-9 cm arms 2-2.4 cm thick spread 25-35 deg either side; 650-800 kg/m^3 (0.08-0.13 kg)."""
+    handle, grip = _u(r, 0.09, 0.11), _u(r, 0.026, 0.032)
+    arm, bar, spread = _u(r, 0.07, 0.09), _u(r, 0.02, 0.024), np.radians(_u(r, 25.0, 35.0))
+    tips = [(s * arm * float(np.sin(spread)), arm * float(np.cos(spread))) for s in (-1.0, 1.0)]
+    parts = [_rod((0.0, -handle), (0.0, 0.0), grip, grip)] + [_rod((0.0, 0.0), t, bar, bar) for t in tips]
+    return _obj({"type": "hulls", "parts": parts}, _u(r, 650, 800), _u(r, 0.6, 0.8), (0.55, 0.35, 0.2, 1))
+
+
+def _plush_man(r: np.random.Generator) -> dict[str, Any]:
+    """A stuffed plush man lying on his back, arms out: a torso 12-14 cm long, 9-10 cm across and 6-7 cm thick
+    (its belly, part 0, 8-10 cm long below the chest the arms leave), a head 7.5-9 cm across, legs 7-9 cm and
+    stubby arms 5-6.5 cm long, limbs 3-4 cm thick; fibre-filled fabric of 100-170 kg/m^3 (0.12-0.23 kg), soft as
+    foam (``FOAM_CONTACT``), friction 0.7-0.9 (fabric)."""
+    tl, tw, tt = _u(r, 0.12, 0.14), _u(r, 0.09, 0.10), _u(r, 0.06, 0.07)
+    rh, leg, arm, limb = _u(r, 0.0375, 0.045), _u(r, 0.07, 0.09), _u(r, 0.05, 0.065), _u(r, 0.03, 0.04)
+    chest = limb + 0.01  # the arms' width and a seam
+    y_arm = tl / 2 - chest / 2
+    parts = [_rod((0.0, -tl / 2), (0.0, tl / 2 - chest), tw, tt), _rod((0.0, tl / 2 - chest), (0.0, tl / 2), tw, tt),
+             _blob((0.0, tl / 2 + rh), (rh, rh, rh))]
+    parts += [_rod((s * tw / 4, -tl / 2), (s * tw / 4, -tl / 2 - leg), limb, limb) for s in (-1.0, 1.0)]
+    parts += [_rod((s * tw / 2, y_arm), (s * (tw / 2 + arm), y_arm), limb * 0.9, limb * 0.9) for s in (-1.0, 1.0)]
+    return {**_obj({"type": "hulls", "parts": parts}, _u(r, 100, 170), _u(r, 0.7, 0.9), (0.9, 0.7, 0.5, 1)),
+            "contact": FOAM_CONTACT}
+
+
 ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
-    ObjectClass("1 L-shaped wood", "-", _wood("L")),
+    ObjectClass("1 L-shaped wood", "-", _tilted(_wood("L"), UPRIGHT_L)),
     ObjectClass("2 C-shaped wood", "-", _wood("C")),
     ObjectClass("3 pitcher", "-", _shape(lambda r: {"type": "cup", "radius": _u(r, 0.045, 0.055),
                                                     "height": _u(r, 0.14, 0.18), "wall": 0.005}, (900, 1200),
@@ -329,16 +394,13 @@ ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
                                                                                   _u(r, 0.07, 0.09),
                                                                                   _u(r, 0.04, 0.05)]}, (300, 500),
                                               (0.1, 0.1, 0.1, 1))),
-    ObjectClass("7 plush man", "-", _shape(lambda r: {"type": "ellipsoid", "radii": [_u(r, 0.05, 0.06),
-                                                                                      _u(r, 0.04, 0.05),
-                                                                                      _u(r, 0.08, 0.1)]},
-                                           (80, 150), (0.9, 0.7, 0.5, 1))),
+    ObjectClass("7 plush man", "-", _plush_man),
     ObjectClass("8 wine glass", "-", _shape(lambda r: {"type": "cup", "radius": _u(r, 0.035, 0.04),
                                                        "height": _u(r, 0.15, 0.19), "wall": 0.004}, (2200, 2500),
                                             (0.85, 0.9, 0.95, 1))),
     ObjectClass("9 tripod", "-", _shape(lambda r: {"type": "capsule", "radius": _u(r, 0.025, 0.03),
                                                    "length": _u(r, 0.2, 0.25)}, (500, 700), (0.2, 0.2, 0.2, 1))),
-    ObjectClass("10 slingshot", "-", _wood("U")),
+    ObjectClass("10 slingshot", "-", _slingshot),
     ObjectClass("11 wide box", "-", _shape(lambda r: {"type": "box", "size": [_u(r, 0.08, 0.1), _u(r, 0.18, 0.22),
                                                                                _u(r, 0.06, 0.08)]}, (150, 300),
                                            (0.8, 0.3, 0.2, 1))),
@@ -346,9 +408,7 @@ ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
                                                                                   _u(r, 0.09, 0.12),
                                                                                   _u(r, 0.08, 0.1)]}, (200, 400),
                                               (0.6, 0.5, 0.8, 1))),
-    ObjectClass("13 phone", "-", _shape(lambda r: {"type": "box", "size": [_u(r, 0.065, 0.075), _u(r, 0.13, 0.15),
-                                                                            _u(r, 0.008, 0.012)]}, (1800, 2200),
-                                        (0.1, 0.1, 0.15, 1))),
+    ObjectClass("13 phone", "-", _phone),
     ObjectClass("14 tall box", "-", _shape(lambda r: {"type": "box", "size": [_u(r, 0.05, 0.06), _u(r, 0.07, 0.09),
                                                                                _u(r, 0.18, 0.22)]}, (200, 350),
                                            (0.9, 0.8, 0.3, 1))),
@@ -364,8 +424,10 @@ ORTHOGONAL_OBJECTS: tuple[ObjectClass, ...] = (
                                                            "tube_radius": _u(r, 0.02, 0.025), "segments": 16},
                                                           _u(r, 0.4, 0.6), _u(r, 0.6, 0.8), (0.2, 0.2, 0.2, 1))),
 )
-"""Seed 002 Table I (index and name); wood shapes are the scene format's L, C, U and tri_corner; the slingshot is
-a U of thinner bars, the coil a flat ring."""
+"""Seed 002 Table I (index and name), each in a resting pose the BarrettHand wraps (docs/simulation.md "Seed
+002's objects"): the L upright on its foot; the C flat; the U upright on its base bar; the tri-corner corner
+up; a cordless phone handset, a slingshot (a handle and a fork) and a plush man (torso, head, limbs;
+compliant) as convex parts; the coil of wire a flat ring the hand takes whole."""
 
 # ------------------------------------------------------------------------------------------------------------
 # the selection model's training classes (seed 001 section 4) and the perception benchmark's novel classes
