@@ -104,6 +104,10 @@ def test_train_data_and_ranker_from_the_command_line(shards, tmp_path) -> None:
                           "--out", str(tmp_path / "m.json")], capture_output=True, text=True, timeout=600)
     assert run.returncode != 0 and "stairgrasp train ranker:" in run.stderr and "Traceback" not in run.stderr
     assert not (tmp_path / "m.json").exists()
+    run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "data", "--out", str(out),
+                          "--scenes", "1", "--guide", str(tmp_path / "no_model.json")],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode != 0 and "is not a file" in run.stderr and "Traceback" not in run.stderr
 
 
 def test_a_guided_scene_tries_the_guide_models_best_candidates_first(tmp_path) -> None:
