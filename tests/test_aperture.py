@@ -248,7 +248,7 @@ def hand_table():
 def test_the_finger_profile_agrees_with_the_bounds_and_with_the_capsules(hand_table) -> None:
     model, table = hand_table
     geoms = model.hand_geometries()
-    tips = aperture._fingertip_geoms(model)
+    tips = aperture.fingertip_geoms(model)
     for spread in model.hand.spread_names:
         for o, opening in enumerate(model.hand.opening_steps):
             prof = table.profiles[spread][o]

@@ -23,6 +23,7 @@ from stairgrasp.services.search import (
     best_component,
     componentwise_grasps,
     expand,
+    fingertip_support,
     line_models,
     orthogonal_grasps,
     principal_axes,
@@ -241,14 +242,21 @@ def wam() -> RobotModel:
     return RobotModel.from_mjcf(STAIR2.mjcf_path, STAIR2.hand, STAIR2.arm_joints, STAIR2.ready_q)
 
 
-@pytest.fixture(scope="module")
-def wam_scene():
-    """A 6 x 8 x 12 cm box on a table in front of the WAM, and two grasp points on its top face."""
+def _wam_scene_cloud() -> tuple[np.ndarray, np.ndarray]:
+    """``wam_scene``'s cloud (N, 3) [m] and labels (N,) (-1: the table at z = 0.75 m, 0: the box)."""
     rng = np.random.default_rng(13)
     table_z, centre, size = 0.75, np.array([0.55, 0.0, 0.81]), (0.06, 0.08, 0.12)
     cloud = np.c_[rng.uniform(0.3, 1.0, 6000), rng.uniform(-0.5, 0.5, 6000), np.full(6000, table_z)]
     cloud = cloud[~np.all(np.abs(cloud[:, :2] - centre[:2]) < 0.05, axis=1)]
-    obstacle = obstacle_from_points(np.vstack((cloud, box_surface(rng, centre, size))), 0.01)
+    box = box_surface(rng, centre, size)
+    return np.vstack((cloud, box)), np.r_[np.full(len(cloud), -1), np.zeros(len(box), np.int64)]
+
+
+@pytest.fixture(scope="module")
+def wam_scene():
+    """A 6 x 8 x 12 cm box on a table in front of the WAM, and two grasp points on its top face."""
+    cloud, _ = _wam_scene_cloud()
+    obstacle = obstacle_from_points(cloud, 0.01)
     return obstacle, np.array([[0.55, 0.01, 0.87], [0.53, -0.02, 0.87]])
 
 
@@ -307,14 +315,22 @@ def test_each_direction_is_searched_once_and_only_repeats_are_dropped(wam, wam_s
 
 
 @pytest.mark.parametrize("field", [False, True])
-def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: bool) -> None:
+@pytest.mark.parametrize("on_support", [False, True])
+def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: bool, on_support: bool) -> None:
     """The batched hand stage (voxel pre-classification, with or without the distance field, coal for the rest,
     batched self-collision) finds, for every arm configuration and spread, the same smallest free opening as
-    ``smallest_opening``."""
+    ``smallest_opening``; so it does with the fingertips on the support plane (``FingertipSupport``: the distal
+    links against the scene without the table's points, on its own grid, and against the plane)."""
     from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
     from stairgrasp.services.search.openings import HandTable, free_openings, smallest_opening
 
     obstacle, points = wam_scene
+    support = support_grid = None
+    if on_support:
+        cloud, labels = _wam_scene_cloud()
+        support = fingertip_support(cloud, labels, np.array([0.0, 0.0, 1.0]), 0.75, 0.015, 0.002)
+        support_grid = VoxelGrid.from_obstacle(support.obstacle)
+        support_grid = support_grid.with_distance() if field else support_grid
     rng = np.random.default_rng(14)
     hand = wam.hand
     q_arms = []
@@ -335,7 +351,7 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: 
     grid = grid.with_distance() if field else grid
     shapes = ShapeTable(wam.hand_geometries(), 0.01)
     found, _ = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps, table,
-                             standoff)
+                             standoff, support=support, support_voxels=support_grid)
     # starts asked for lazily (the aperture rule, only where the palm side is free) give the same openings as
     # the same starts given up front
     S0 = rng.integers(-1, 6, found.shape)
@@ -346,9 +362,9 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: 
         return S0[rows]
 
     up_front, s_up = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
-                                   table, standoff, S0, 2)
+                                   table, standoff, S0, 2, support, support_grid)
     lazy, s_lazy = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
-                                 table, standoff, starts_of, 2)
+                                 table, standoff, starts_of, 2, support, support_grid)
     np.testing.assert_array_equal(lazy, up_front)
     np.testing.assert_array_equal(s_up, S0)
     palm_hit = s_lazy == -2
@@ -358,11 +374,16 @@ def test_batched_openings_equal_the_one_at_a_time_search(wam, wam_scene, field: 
     assert np.all(lazy[lazy >= 0] <= S0[lazy >= 0] + 2)
     for n, (x, T_palm) in enumerate(zip(q_arms, T)):
         for s, spread in enumerate(hand.spread_names):
-            one = smallest_opening(wam, obstacle, x, T_palm, spread, hand.opening_steps, table, {}, standoff)
+            one = smallest_opening(wam, obstacle, x, T_palm, spread, hand.opening_steps, table, {}, standoff,
+                                   support=support)
             assert (found[n, s] < 0) == (one is None)
             if one is not None:
                 assert hand.opening_steps[found[n, s]] == one[0]
     assert (found < 0).sum() > 50 and (found >= 0).sum() > 50 and len(np.unique(found[found >= 0])) >= 4
+    if on_support:  # the plane decides some of these hands differently from the table's cells
+        today, _ = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
+                                 table, standoff)
+        assert np.count_nonzero(found != today) >= 1
 
 
 def test_roll_that_moves_the_palm_is_re_solved_with_the_roll_locked() -> None:
@@ -714,3 +735,161 @@ def test_a_box_seen_from_above_and_one_side_is_completed_down_to_the_table() -> 
         complete_to_support(seen, (np.zeros(3), table), 0.005, 8)
     with pytest.raises(SearchError, match="column_layers"):
         OrthogonalConfig(column_layers=-1)
+
+
+@pytest.fixture(scope="module")
+def wam_low_box():
+    """A 5.5 x 15 x 4 cm box (seed 002's powerstrip) on a table whose points have the camera's 3 mm of noise, as
+    perception labels them (-1: the table and the box's lowest centimetre; 0: the box), with the table's plane
+    z = 0.75 m."""
+    rng = np.random.default_rng(29)
+    table_z, centre, size = 0.75, np.array([0.6, 0.0, 0.77]), np.array([0.055, 0.15, 0.04])
+    n = 40000
+    top = np.c_[rng.uniform(0.4, 0.8, n), rng.uniform(-0.3, 0.3, n), table_z + rng.normal(0.0, 0.003, n)]
+    top = top[~np.all(np.abs(top[:, :2] - centre[:2]) < size[:2] / 2, axis=1)]
+    box = box_surface(rng, centre, size)
+    cloud = np.vstack((top, box))
+    labels = np.r_[np.full(len(top), -1), np.where(box[:, 2] - table_z > 0.01, 0, -1)]
+    return cloud, labels, table_z, centre
+
+
+def _palm_over(wam: RobotModel, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q_arm and palm pose of the WAM's palm at p (3,) looking straight down, closing along world x."""
+    q, ok = wam.closed_form_ik.solve(p[None], np.array([[0.0, 0.0, -1.0]]), wam.home_q_arm[None])
+    assert ok[0]
+    k, q = wam.roll_joint_index, q[0]
+    x, out = wam.fk_arm(q)[:3, 0], wam.fk_arm(q)[:3, 2]
+    turn = float(np.arctan2(np.cross(x, [1.0, 0.0, 0.0]) @ out, x[0]))
+    for roll in (q[k] + turn, q[k] - turn, q[k] + turn - np.pi, q[k] - turn + np.pi, q[k] + turn + np.pi):
+        r = q.copy()
+        r[k] = roll
+        T = wam.fk_arm(r)
+        if wam.arm_lower[k] <= roll <= wam.arm_upper[k] and abs(T[0, 0]) > 1 - 1e-9:
+            return r, T
+    raise AssertionError("no roll closes along world x")
+
+
+def _lowest_fingertip(wam: RobotModel, table, T_world_palm: np.ndarray, spread: str, opening: float) -> float:
+    """The lowest world z [m] of the distal links (capsules: their axis ends less the radius) at this palm pose."""
+    placements = table.entries[(spread, opening)][1]
+    lows = []
+    for j in table.distal:
+        g = wam.collision_model.geometryObjects[wam.hand_geom_ids[j]].geometry
+        G = T_world_palm @ placements[j]
+        ends = G[:3, 3] + np.outer([1.0, -1.0], G[:3, 2] * g.halfLength)
+        lows.append(float(ends[:, 2].min()) - g.radius)
+    return min(lows)
+
+
+def test_fingertips_may_rest_on_the_support_plane_but_not_go_through_it(wam, wam_low_box) -> None:
+    """A wrap preshape (power, opening 0.3) over a low box with its fingertips 1 mm below the table plane: the
+    table's noisy points fill octree cells up to 1 cm above the table, so today's check refuses it; with the
+    support (``FingertipSupport``: the distal links against the box's points and the plane, 2 mm tolerance) it
+    is accepted. 5 mm lower (the tips through the plane) it is refused, by the plane: the box's points alone
+    leave it free. The batched search gives the same answers, with and without the grids; the other geoms
+    (palm, knuckles, inner links) still see the whole scene."""
+    from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
+    from stairgrasp.services.search.openings import HandTable, free_openings, smallest_opening
+
+    cloud, labels, table_z, centre = wam_low_box
+    obstacle = obstacle_from_points(cloud)
+    support = fingertip_support(cloud, labels, np.array([0.0, 0.0, 1.0]), table_z, 0.015, 0.002)
+    hand = wam.hand
+    table = HandTable(wam, hand.spread_names, hand.opening_steps)
+    names = [wam.collision_model.geometryObjects[i].name for i in wam.hand_geom_ids]
+    assert sorted(names[j] for j in table.distal) == ["f1_outer_geom", "f2_outer_geom", "f3_outer_geom"]
+    spread, opening, margin = "power", 0.3, SearchConfig().contact_margin
+    o = hand.opening_steps.index(opening)
+    _, T0 = _palm_over(wam, centre + [0.0, 0.0, 0.10])
+    touch = 0.10 - (_lowest_fingertip(wam, table, T0, spread, opening) - table_z) - 0.001  # tips 1 mm below
+
+    def hand_at(depth: float) -> tuple[np.ndarray, np.ndarray]:
+        return _palm_over(wam, centre + [0.0, 0.0, touch - depth])
+
+    (q_on, T_on), (q_in, T_in) = hand_at(0.0), hand_at(0.004)
+    assert _lowest_fingertip(wam, table, T_on, spread, opening) - table_z == pytest.approx(-0.001, abs=1e-6)
+    assert _lowest_fingertip(wam, table, T_in, spread, opening) - table_z == pytest.approx(-0.005, abs=1e-6)
+    placements = table.entries[(spread, opening)][1]
+    for T in (T_on, T_in):  # the palm side and the inner links clear the whole scene; the tips only the box
+        assert not any(wam.hand_geom_hits(T, placements[j], j, obstacle, margin) for j in range(len(names))
+                       if j not in table.distal)
+        assert not any(wam.hand_geom_hits(T, placements[j], j, support.obstacle, margin) for j in table.distal)
+    assert any(wam.hand_geom_hits(T_on, placements[j], j, obstacle, margin) for j in table.distal)
+
+    def single(q, T, on):
+        return smallest_opening(wam, obstacle, q, T, spread, hand.opening_steps, table, {}, margin, o, o,
+                                support if on else None)
+
+    assert single(q_on, T_on, False) is None  # today: the table's cells
+    assert single(q_on, T_on, True)[0] == opening  # now: resting on the plane
+    assert single(q_in, T_in, True) is None and single(q_in, T_in, False) is None  # through it: refused
+
+    # batched = single over palm heights around the touch, every spread and openings 0.6 .. 0.1
+    depths = np.arange(-0.010, 0.0101, 0.001)
+    rows = [hand_at(d) for d in depths]
+    q_arms, T = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    start = np.full((len(rows), len(hand.spread_names)), hand.opening_steps.index(0.6))
+    shapes = ShapeTable(wam.hand_geometries(), 0.01)
+    grids = [(None, None), (VoxelGrid.from_obstacle(obstacle).with_distance(),
+                            VoxelGrid.from_obstacle(support.obstacle).with_distance())]
+    for on in (False, True):
+        answers = []
+        for grid, support_grid in grids:
+            found, _ = free_openings(wam, obstacle, grid, shapes, q_arms, T, hand.spread_names, hand.opening_steps,
+                                     table, margin, start, 5, support if on else None, support_grid)
+            answers.append(found)
+        np.testing.assert_array_equal(answers[0], answers[1])
+        for n in range(len(rows)):
+            for s, sp in enumerate(hand.spread_names):
+                one = smallest_opening(wam, obstacle, q_arms[n], T[n], sp, hand.opening_steps, table, {}, margin,
+                                       int(start[n, s]), int(start[n, s]) + 5, support if on else None)
+                assert (answers[0][n, s] < 0) == (one is None)
+                if one is not None:
+                    assert hand.opening_steps[answers[0][n, s]] == one[0]
+        if on:
+            with_support = answers[0]
+        else:
+            today = answers[0]
+    assert np.all((with_support <= today) | (today < 0))  # never more open than today's
+    assert np.count_nonzero((with_support >= 0) & ((with_support < today) | (today < 0))) >= 3
+
+
+def test_a_scene_without_a_plane_is_searched_as_before(wam, wam_low_box) -> None:
+    """The service's edge (``search.service._obstacle``) makes a ``FingertipSupport`` only from a Scene with a
+    plane (and ``SearchConfig.fingertips_on_support``): without one the search is today's; with one the table's
+    points are left out of the distal links' octree and the search keeps more wraps of the low box."""
+    from stairgrasp import protocol as p
+    from stairgrasp.services.robot_model.voxels import octree_cells
+    from stairgrasp.services.search.service import _obstacle
+
+    cloud, labels, table_z, centre = wam_low_box
+    grasp = np.array([centre + [0.0, dy, 0.02] for dy in (-0.03, 0.0, 0.03)], np.float32)
+
+    def scene(plane: p.Plane | None) -> p.Scene:
+        return p.Scene(cloud=p.PointCloud(points=cloud.astype(np.float32)), labels=labels.astype(np.int32),
+                       plane=plane, segments=[], grasp_points=grasp, grasp_scores=np.ones(3, np.float32),
+                       grasp_segments=np.zeros(3, np.int32))
+
+    def search(wire: p.Scene, config: SearchConfig = SearchConfig()):
+        obstacle, support, _ = _obstacle(wire, config)
+        points = np.asarray(wire.cloud.points, np.float64)
+        return support, expand(np.asarray(wire.grasp_points, np.float64), obstacle, wam, config,
+                               segment_ids=np.asarray(wire.grasp_segments), cloud=points,
+                               labels=np.asarray(wire.labels), support=support)
+
+    plane = p.Plane(normal=(0.0, 0.0, 1.0), offset=table_z)
+    none, without = search(scene(None))
+    off, switched_off = search(scene(plane), SearchConfig(fingertips_on_support=False))
+    support, with_plane = search(scene(plane))
+    today = expand(grasp.astype(np.float64), obstacle_from_points(cloud.astype(np.float32).astype(np.float64)), wam,
+                   segment_ids=np.zeros(3, np.int64), cloud=cloud.astype(np.float32).astype(np.float64),
+                   labels=labels)
+    assert none is None and off is None and support is not None
+    for r in (without, switched_off):
+        assert candidate_keys(r.candidates) == candidate_keys(today.candidates)
+        assert r.funnel.route_counts(2) == today.funnel.route_counts(2)
+    cells = octree_cells(support.obstacle)
+    assert cells.lo[:, 2].min() * 0.01 >= table_z + 0.01 - 1e-9  # only the box above its lowest centimetre
+    assert len(with_plane.candidates) > len(today.candidates)
+    with pytest.raises(SearchError):
+        SearchConfig(support_tolerance=-0.001)

@@ -6,7 +6,10 @@ per second (inside search and on random targets, closed-form and damped least sq
 per second (one coal call at a time, and batched with the voxel pre-classification and the distance field).
 ``full`` runs twice: with the robot's closed-form IK (the default) and with DLS (``closed_form_ik=False``); and
 once more with every collision check asked of coal (``full/exact``, no grid), whose candidates and funnel the
-fast path must equal (the disagreements are counted). Numbers only: nothing here asserts a time.
+fast path must equal (the disagreements are counted). ``full/support`` is ``full`` with the table as the
+scene's support plane (``search.support``: the fingertips checked against the box's points and the plane, as
+the service does for a Scene with a plane), beside its own coal-only run. Numbers only: nothing here asserts a
+time.
 
     stairgrasp bench search [--robot stair2|toy] [--repeats 3] [--seed 0]
 
@@ -155,7 +158,7 @@ def collision_rates(model: RobotModel, obstacle, rng: np.random.Generator, n: in
 
 def run(options: BenchOptions) -> dict[str, Any]:
     from stairgrasp.services.robot_model import obstacle_from_points
-    from stairgrasp.services.search import SearchConfig, expand
+    from stairgrasp.services.search import SearchConfig, expand, fingertip_support
 
     robot, repeats, seed = options.robot, options.param("repeats"), options.seed
     if robot not in ROBOTS:
@@ -177,14 +180,21 @@ def run(options: BenchOptions) -> dict[str, Any]:
     first_ms = (time.perf_counter() - t) * 1e3
     lines.append(f"first full search in this process (kernels compiled or loaded from numba's cache): "
                  f"{first_ms:.0f} ms")
-    runs = [("naive", SearchConfig(mode="naive")), ("roll", SearchConfig(mode="roll")),
-            ("full", SearchConfig(mode="full")), ("full/dls", SearchConfig(mode="full", closed_form_ik=False))]
+    # the table as the support plane, labelled as perception would (-1: within 1 cm of the table)
+    cfg = SearchConfig()
+    labels = np.where(scene.cloud[:, 2] - table_z > 0.01, 0, -1)
+    support = fingertip_support(scene.cloud, labels, np.array([0.0, 0.0, 1.0]), table_z, cfg.support_band,
+                                cfg.support_tolerance)
+    runs = [("naive", SearchConfig(mode="naive"), None), ("roll", SearchConfig(mode="roll"), None),
+            ("full", SearchConfig(mode="full"), None),
+            ("full/dls", SearchConfig(mode="full", closed_form_ik=False), None),
+            ("full/support", SearchConfig(mode="full"), support)]
     modes: dict[str, Any] = {}
-    for label, cfg in runs:
+    for label, cfg, on in runs:
         times, result = [], None
         for _ in range(repeats):
             t = time.perf_counter()
-            result = expand(scene.grasp_points, obstacle, model, config=cfg)
+            result = expand(scene.grasp_points, obstacle, model, config=cfg, support=on)
             times.append((time.perf_counter() - t) * 1e3)
         f = result.funnel
         n_ik = f.directions - (f.outside_approach_cone if cfg.mode == "full" else 0)
@@ -211,6 +221,16 @@ def run(options: BenchOptions) -> dict[str, Any]:
     lines.append(f"full/exact (coal for every check): {exact_ms:7.1f} ms (once)  candidates {len(exact.candidates)}"
                  f"  disagreements with full: {disagreements}  same order: {keys[0] == keys[1]}"
                  f"  same funnel: {same_funnel}")
+    exact = expand(scene.grasp_points, obstacle, model, config=SearchConfig(mode="full", grid_min_configs=10**9),
+                   support=support)
+    fast = expand(scene.grasp_points, obstacle, model, config=SearchConfig(mode="full"), support=support)
+    keys = [[(c.point_index, c.spread, c.opening, c.standoff, c.q_arm.tobytes(), c.q_hand.tobytes())
+             for c in r.candidates] for r in (fast, exact)]
+    disagreements = len(set(keys[0]) ^ set(keys[1]))
+    modes["full/support/exact"] = {"candidates": len(exact.candidates), "disagreements": disagreements,
+                                   "same_order": keys[0] == keys[1]}
+    lines.append(f"full/support/exact (coal for every check): candidates {len(exact.candidates)}"
+                 f"  disagreements with full/support: {disagreements}  same order: {keys[0] == keys[1]}")
     ik = ik_rate(model, rng)
     for name, (rate, ok) in ik.items():
         lines.append(f"IK ({name}) on random reachable targets: {rate:.0f} solves/s, {ok:.0%} solved")

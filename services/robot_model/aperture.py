@@ -34,13 +34,13 @@ import numpy as np
 from stairgrasp.services.robot_model.model import RobotModel
 from stairgrasp.services.robot_model.threads import split_rows
 
-__all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "first_clearing",
-           "first_clearing_profile", "object_extent", "object_profile", "profile_edges"]
+__all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "fingertip_geoms",
+           "first_clearing", "first_clearing_profile", "object_extent", "object_profile", "profile_edges"]
 
 PROFILE_STEP = 0.005  # [m] the depth bins of the profile rule
 
 
-def _fingertip_geoms(model: RobotModel) -> list[int]:
+def fingertip_geoms(model: RobotModel) -> list[int]:
     """Positions (into ``hand_geom_ids``) of the distal finger links: the geoms moved by the most flexion joints
     (the BarrettHand's outer links; every finger link of a one-joint finger)."""
     flexion = np.flatnonzero(np.asarray(model.hand.q_open) != np.asarray(model.hand.q_closed))
@@ -67,7 +67,7 @@ def finger_bounds(model: RobotModel, spread: str, opening: float) -> np.ndarray:
     innermost, and the same on the -x side along -x, at this spread and opening (palm frame). A finger's side
     is where it points fully open (opening 0); a value < 0 means that side's fingertips cross the palm axis."""
     geoms = model.hand_geometries()
-    fingers = _fingertip_geoms(model)
+    fingers = fingertip_geoms(model)
     open_place = model.hand_placements(model.hand.joint_values(spread, 0.0))
     place = model.hand_placements(model.hand.joint_values(spread, opening))
     bounds = np.full(2, np.inf)
@@ -183,7 +183,7 @@ def finger_profile(model: RobotModel, spread: str, opening: float, edges: np.nda
     open_place = model.hand_placements(model.hand.joint_values(spread, 0.0))
     place = model.hand_placements(model.hand.joint_values(spread, opening))
     profile = np.full((edges.size - 1, 2), np.inf)
-    for j in _fingertip_geoms(model):
+    for j in fingertip_geoms(model):
         local, r = _local_points(geoms[j])
         side = 0 if open_place[j, 0, 3] >= 0.0 else 1
         sign = 1.0 if side == 0 else -1.0

@@ -20,11 +20,13 @@ from stairgrasp.services.search.pose import configure_poses
 from stairgrasp.services.search.propose import PROPOSAL_STRATEGIES, Proposal, ProposalStrategy, propose
 from stairgrasp.services.search.result import SearchResult
 from stairgrasp.services.search.spectral import SpectralConfig, SpectralResult, self_tuning_spectral
+from stairgrasp.services.search.support import FingertipSupport, below_support, fingertip_support
 
 __all__ = [
     "PROPOSAL_STRATEGIES",
     "Component",
     "ComponentwiseConfig",
+    "FingertipSupport",
     "LineModel",
     "Mode",
     "OrthogonalConfig",
@@ -40,10 +42,12 @@ __all__ = [
     "SpectralResult",
     "approach_direction",
     "azimuth",
+    "below_support",
     "best_component",
     "componentwise_grasps",
     "configure_poses",
     "expand",
+    "fingertip_support",
     "line_models",
     "orthogonal_grasps",
     "principal_axes",

@@ -78,6 +78,18 @@ class SearchConfig:
         grid_min_configs: from this many arm configurations (point x direction x roll) on, scene checks are
             pre-classified on a voxel grid of the octree (exact; it costs a few ms to build, so small
             searches ask coal directly). The answers are the same either way.
+        fingertips_on_support: with a support plane in the request's scene, the distal finger links are checked
+            against the scene without the plane's points and against the plane itself (``search.support``): a
+            preshape's fingertips may rest on the table (the octree's 1 cm cells of the table's noisy points
+            reach up to about 1 cm above it, which refused every wrap of a 3-5 cm object whose fingertips reach
+            the table); False: every hand geom against the whole scene, as without a plane.
+        support_tolerance: how far below the support plane a distal link may reach at the close pose [m]: the
+            perceived plane's error (0.3 mm on a STAIR 2 frame of seed 002's powerstrip: RANSAC and least squares
+            over thousands of points with about 3 mm of noise each) and a margin, a fifth of the BarrettHand
+            fingertip capsule's 10.5 mm radius: a tip that touches the table, never one under it.
+        support_band: the support plane's points are those labelled -1 (support or none) at most this far above
+            the plane [m] (perception's 1 cm plane margin and the camera's noise) or below it; the plane test
+            stands for them.
     """
 
     mode: Mode = "full"
@@ -95,6 +107,9 @@ class SearchConfig:
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_solutions=1, n_random_seeds=1))
     closed_form_ik: bool = True
     grid_min_configs: int = 1000
+    fingertips_on_support: bool = True
+    support_tolerance: float = 0.002
+    support_band: float = 0.015
 
     def __post_init__(self) -> None:
         if self.mode not in ("naive", "roll", "full"):
@@ -107,8 +122,8 @@ class SearchConfig:
             lo, hi = getattr(self, name)
             if not lo <= hi:
                 raise SearchError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
-        require_non_negative(self, ("grid_min_configs", "contact_margin", "aperture_clearance",
-                                    "opening_relax", "max_object_points"), SearchError)
+        require_non_negative(self, ("grid_min_configs", "contact_margin", "aperture_clearance", "opening_relax",
+                                    "max_object_points", "support_tolerance", "support_band"), SearchError)
         gaps = np.asarray(self.standoff_gaps, dtype=np.float64)
         if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps < 0):
             raise SearchError(f"standoff_gaps must be one or more finite gaps >= 0 m, got {self.standoff_gaps}")

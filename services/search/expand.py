@@ -27,6 +27,10 @@ separating axes for boxes, segment-to-cube distances for capsules and spheres); 
 answers are coal's (docs/architecture.md, "The batched collision checker"). Hand verdicts are cached per geom
 on the hand joints that move it (the palm side once per roll, a finger the spread does not move once per
 opening); self-collision pairs whose bounding spheres or sphere covers are apart are not asked.
+
+With a ``FingertipSupport`` (``search.support``: the scene's support plane) the distal finger links are checked
+against the scene without the plane's points (its own grid, built beside the scene's) and against the plane
+itself, so a preshape's fingertips may rest on the table but not go through it; everything else as above.
 """
 from __future__ import annotations
 
@@ -47,6 +51,7 @@ from stairgrasp.services.search.directions import approach_direction, azimuth, p
 from stairgrasp.services.search.errors import SearchError
 from stairgrasp.services.search.openings import HandTable, free_openings, palm_core_hits
 from stairgrasp.services.search.result import SearchResult
+from stairgrasp.services.search.support import FingertipSupport
 
 __all__ = ["expand"]
 
@@ -88,6 +93,7 @@ def expand(
     cloud: np.ndarray | None = None,
     labels: np.ndarray | None = None,
     only: tuple[int, int] | None = None,
+    support: FingertipSupport | None = None,
 ) -> SearchResult:
     """Expand grasp points into feasible candidates.
 
@@ -106,6 +112,8 @@ def expand(
             of all the points, so each point's candidates are the ones the whole search gives it (exact with
             closed-form IK; DLS warm-starts each point from the one before it, so a shard's first point may
             differ), and the funnel counts only the shard's points.
+        support: the support plane the distal links may rest on (``search.support``), or None: every hand geom
+            against ``obstacle``.
 
     Candidates come in the order point, direction (pitch-major), standoff, roll, spread.
     """
@@ -145,9 +153,12 @@ def expand(
     # the scene's grids and distance field (``_voxel_grids``; scipy's transform releases the GIL) built on a
     # kernel thread while the IK and the rolls run here; a small search never asks for them
     model.hand_shapes()  # built here, not on the other thread (the model is not thread-safe)
-    grid_job = None
+    grid_job = support_job = None
+    reach = standoff + float(standoffs.max())
     if obstacle is not None and config.mode == "full":
-        grid_job = in_background(_voxel_grids, obstacle, points, model, table, standoff + float(standoffs.max()))
+        grid_job = in_background(_voxel_grids, obstacle, points, model, table, reach)
+    if support is not None and support.obstacle is not None and config.mode == "full":
+        support_job = in_background(_voxel_grids, support.obstacle, points, model, table, reach)
     by_direction: dict[tuple[float, float, float], np.ndarray] = {}  # (yaw, pitch, s) -> last IK solution
     rng = np.random.default_rng(config.ik.rng_seed)
 
@@ -228,13 +239,18 @@ def expand(
     rec = _roll_all(model, points, configs, rolls[in_limits], config, counts, clock)
     # the voxel pre-classification pays for its grid (a few ms, counted in ms_arm_collision) only on a large
     # search (full mode)
-    voxels, arm_grids = None, None
+    voxels, arm_grids, support_voxels = None, None, None
     if obstacle is not None and len(rec.config) >= config.grid_min_configs:
         if grid_job is not None:
             voxels, arm_grids = clock.run("arm_collision", grid_job.result)
         else:
-            voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table,
-                                          standoff + float(standoffs.max()))
+            voxels, arm_grids = clock.run("arm_collision", _voxel_grids, obstacle, points, model, table, reach)
+    if support is not None and support.obstacle is not None and len(rec.config) >= config.grid_min_configs:
+        if support_job is not None:
+            support_voxels = clock.run("hand_collision", support_job.result)[0]
+        else:
+            support_voxels = clock.run("hand_collision", _voxel_grids, support.obstacle, points, model, table,
+                                       reach)[0]
     # one arm check per run of rows with the same roll-independent part of q_arm (an IK solution's rolls are
     # consecutive), at the first roll of the run, as a roll-by-roll search would
     part = rec.q_arm[:, :roll_k]
@@ -280,7 +296,7 @@ def expand(
     if table.translates:
         starts_of, relax = (lambda rows: np.zeros((rows.size, len(spreads)), dtype=np.int64)), None
     found, start = clock.run("hand_collision", free_openings, model, obstacle, voxels, shapes, q_arm_all, T_all,
-                             spreads, openings, table, standoff, starts_of, relax)
+                             spreads, openings, table, standoff, starts_of, relax, support, support_voxels)
 
     counts["palm_side_collision"] += int(np.count_nonzero(start == -2))  # before the aperture rule
     counts["too_wide"] += int(np.count_nonzero(start == -1))

@@ -5,7 +5,9 @@ object, ``robot_model.aperture``), one configuration at a time (``smallest_openi
 (``free_openings``, the same answers).
 
 Scene checks are made at the close pose, the hand backed off along -out by the contact margin
-(``SearchConfig.contact_margin``).
+(``SearchConfig.contact_margin``). With a ``FingertipSupport`` (``search.support``) the distal links
+(``HandTable.distal``) are checked against the scene without the support plane's points and against the plane
+itself at the close pose (``below_support``); the other geoms against the whole scene.
 Batched checks first go through ``VoxelGrid`` / ``ShapeTable`` (``robot_model.voxels``: the grid, its distance
 field, then cube by cube, compiled), exact where they answer; coal decides the rest. Verdicts are cached per geom on the hand joint values that move it.
 """
@@ -18,9 +20,10 @@ from collections.abc import Callable
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel
-from stairgrasp.services.robot_model.aperture import finger_bounds, finger_profile, profile_edges
+from stairgrasp.services.robot_model.aperture import finger_bounds, finger_profile, fingertip_geoms, profile_edges
 from stairgrasp.services.robot_model.distance_field import _HIT_DEPTH
 from stairgrasp.services.robot_model.voxels import FREE, HIT, UNKNOWN, ShapeTable, VoxelGrid
+from stairgrasp.services.search.support import FingertipSupport, below_support
 
 __all__ = ["HandTable", "free_openings", "palm_core_hits", "smallest_opening"]
 
@@ -29,7 +32,8 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
                    q_arm: np.ndarray, T_world_palm: np.ndarray, spreads: tuple[str, ...],
                    openings: tuple[float, ...], table: "HandTable", standoff: float,
                    start: "np.ndarray | Callable[[np.ndarray], np.ndarray] | None" = None,
-                   relax: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   relax: int | None = None, support: FingertipSupport | None = None,
+                   support_voxels: VoxelGrid | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Index into ``openings`` (R, S) of the first opening (closed towards open, from the start opening up to
     ``relax`` openings past it inclusive; default: up to the last) at which the hand of each arm configuration
     (R, n_arm) with palm pose (R, 4, 4) and each spread is free of the scene (backed off by ``standoff``) and of
@@ -38,6 +42,9 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
     ``start``: (R, S) index into ``openings`` (-1 = none; default 0), or a function giving the (n, S) starts
     of rows (n,) (the aperture rule), asked only for the rows whose palm side is free for some spread; the
     returned starts (R, S) are then -2 where the palm side of the spread hits (the start is not judged).
+
+    ``support``: the distal links (``table.distal``) are checked against ``support.obstacle`` (pre-classified
+    on ``support_voxels``, its grid, when given) and the plane (``below_support``) instead of the scene.
 
     First, per spread, the geoms whose placement is the same at every opening (the palm side: palm, knuckles)
     are decided for every row, coal included; a row they block has no free opening for that spread, and most
@@ -55,18 +62,32 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
     t_palm = T_world_palm[:, :3, 3] - standoff * T_world_palm[:, :3, 2]  # backed off along -out
     searching = np.ones((n_rows, len(spreads)), dtype=bool) if lazy else start >= 0
     verdicts: dict[tuple, np.ndarray] = {}  # geom key -> (R,) FREE / HIT / UNKNOWN, -1 = not yet classified
+    on_support = frozenset(table.distal) if support is not None else frozenset()
+
+    def scene_of(j: int) -> tuple[Obstacle, VoxelGrid | None]:
+        """The obstacle geom j is checked against, and its grid."""
+        return (support.obstacle, support_voxels) if j in on_support else (obstacle, voxels)
 
     def classify(j: int, key: tuple, T_palm_geom: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """The verdicts (R,) of geom j (key) with these rows classified by the grid (UNKNOWN without one)."""
+        """The verdicts (R,) of geom j (key) with these rows classified by the grid (UNKNOWN without one); a
+        distal link on a support first by the plane (HIT where it reaches below)."""
         v = verdicts.get(key)
         if v is None:
             v = verdicts[key] = np.full(n_rows, -1, dtype=np.int8)
         todo = rows[v[rows] < 0]
+        scene, grid = scene_of(j)
+        if todo.size and j in on_support:
+            below = below_support(shapes, j, T_world_palm[todo], T_palm_geom, support)
+            v[todo[below]] = HIT
+            todo = todo[~below]
+            if scene is None:  # nothing above the plane
+                v[todo] = FREE
+                todo = todo[:0]
         if todo.size:
-            if voxels is None:
+            if grid is None:
                 v[todo] = UNKNOWN
             else:  # placed in the kernel: palm pose of the row x the geom's placement in the palm frame
-                v[todo] = shapes.verdicts_in(voxels, np.full(todo.size, j), todo, R_palm, t_palm,
+                v[todo] = shapes.verdicts_in(grid, np.full(todo.size, j), todo, R_palm, t_palm,
                                              T_palm_geom[:3, :3], T_palm_geom[:3, 3])
         return v
 
@@ -81,15 +102,23 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             blocked |= columns[-1][rows] == HIT
         V = np.stack([v[rows] for v in columns], axis=1)  # (n, J)
         unsure = np.flatnonzero(~blocked & np.any(V == UNKNOWN, axis=1))
-        if unsure.size and voxels is not None:
-            # the exact cube tests (``ShapeTable.cubes``) on what the grid and its field left open, before coal
+        if unsure.size and (voxels is not None or support_voxels is not None):
+            # the exact cube tests (``ShapeTable.cubes``) on what the grid and its field left open, before coal,
+            # each geom on its own scene's grid
             n_u, c_u = np.nonzero(V[unsure] == UNKNOWN)
+            on_grid = np.array([scene_of(geoms[c][0])[1] is not None for c in range(len(geoms))])[c_u]
+            n_u, c_u = n_u[on_grid], c_u[on_grid]
             r_u = rows[unsure[n_u]]
             Tg = np.stack([g[2] for g in geoms])[c_u]  # (u, 4, 4)
             Rp = R_palm[r_u]
             R = Rp @ Tg[:, :3, :3]
             t = (Rp @ Tg[:, :3, 3, None])[:, :, 0] + t_palm[r_u]
-            exact = shapes.cubes(voxels, np.array([g[0] for g in geoms])[c_u], R, t)
+            ids = np.array([g[0] for g in geoms])[c_u]
+            exact = np.empty(c_u.size, dtype=np.int8)
+            distal = np.isin(ids, list(on_support))
+            for sel, grid in ((~distal, voxels), (distal, support_voxels)):
+                if sel.any():
+                    exact[sel] = shapes.cubes(grid, ids[sel], R[sel], t[sel])
             V[unsure[n_u], c_u] = exact
             for c in np.unique(c_u).tolist():
                 sel = c_u == c
@@ -100,7 +129,7 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
             r = int(rows[n])
             for (j, key, T_palm_geom), verdict in zip(geoms, row):
                 if verdict == UNKNOWN:
-                    verdict = HIT if model.hand_geom_hits(T_world_palm[r], T_palm_geom, j, obstacle,
+                    verdict = HIT if model.hand_geom_hits(T_world_palm[r], T_palm_geom, j, scene_of(j)[0],
                                                           standoff) else FREE
                     verdicts[key][r] = verdict
                 if verdict == HIT:
@@ -150,10 +179,13 @@ def free_openings(model: RobotModel, obstacle: Obstacle, voxels: VoxelGrid | Non
 
 def smallest_opening(model: RobotModel, obstacle: Obstacle, q_arm: np.ndarray, T_world_palm: np.ndarray,
                       spread: str, openings: tuple[float, ...], hand: "HandTable", cache: dict[tuple, bool],
-                      standoff: float, start: int = 0, stop: int | None = None) -> tuple[float, np.ndarray] | None:
+                      standoff: float, start: int = 0, stop: int | None = None,
+                      support: FingertipSupport | None = None) -> tuple[float, np.ndarray] | None:
     """The first opening (closed towards open, from index ``start`` into ``openings`` up to ``stop`` inclusive)
-    whose hand is free of the scene and of the arm."""
+    whose hand is free of the scene and of the arm; with a ``support`` the distal links are checked against
+    ``support.obstacle`` and the plane instead of the scene (``free_openings``)."""
     order = hand.order
+    on_support = frozenset(hand.distal) if support is not None else frozenset()
     if start < 0:
         return None
     for opening in openings[start:None if stop is None else stop + 1]:
@@ -165,7 +197,11 @@ def smallest_opening(model: RobotModel, obstacle: Obstacle, q_arm: np.ndarray, T
         for j in order:
             key = keys[j]
             hit = cache.get(key)
-            if hit is None:
+            if hit is None and j in on_support:  # the plane, then the scene without the plane's points
+                below = bool(below_support(model.hand_shapes(), j, T_world_palm, T_palm_geoms[j], support)[0])
+                hit = cache[key] = below or model.hand_geom_hits(T_world_palm, T_palm_geoms[j], j, support.obstacle,
+                                                                 standoff)
+            elif hit is None:
                 hit = cache[key] = model.hand_geom_hits(T_world_palm, T_palm_geoms[j], j, obstacle, standoff)
             if hit:
                 free = False
@@ -184,8 +220,9 @@ class HandTable:
     of the hand joint values that move it (so a geom the spread does not move is checked once per opening);
     per spread the fingertip bounds (O, 2) [m] at each opening (``aperture.finger_bounds``; -inf where the
     opening is outside the joint limits), per spread the distal links' depth profile (O, B, 2) [m] on the depth
-    bins ``edges`` (``aperture.finger_profile``; -inf outside the joint limits) and per opening the fingertip
-    reach along out [m]."""
+    bins ``edges`` (``aperture.finger_profile``; -inf outside the joint limits), per opening the fingertip
+    reach along out [m], and the positions of the distal links in ``hand_geom_ids`` (``distal``: the geoms a
+    ``FingertipSupport`` lets rest on the support plane)."""
 
     @classmethod
     def of(cls, model: RobotModel, spreads: tuple[str, ...], openings: tuple[float, ...]) -> "HandTable":
@@ -201,6 +238,7 @@ class HandTable:
         moved_by = model.hand_geom_joints()
         ids = model.hand_geom_ids
         self.order = sorted(range(len(ids)), key=lambda j: len(moved_by[ids[j]]))  # palm first
+        self.distal = tuple(fingertip_geoms(model))
         self.entries: dict[tuple[str, float], tuple[np.ndarray, np.ndarray, list[tuple]]] = {}
         for s in spreads:
             for o in openings:

@@ -24,6 +24,7 @@ from .directions import palm_matches
 from .openings import HandTable, smallest_opening
 from stairgrasp.services.robot_model.aperture import clearing_starts
 from .result import SearchResult
+from .support import FingertipSupport
 
 __all__ = ["configure_poses"]
 
@@ -38,13 +39,15 @@ def _wrap_into(angle: float, lo: float, hi: float) -> float | None:
 
 def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel,
                     config: SearchConfig = SearchConfig(), max_candidates: int | None = None,
-                    object_points: np.ndarray | None = None) -> SearchResult:
+                    object_points: np.ndarray | None = None,
+                    support: FingertipSupport | None = None) -> SearchResult:
     """Candidates for palm poses (P, 4, 4) at the surface (the seed's palm), in order of preference; at most one
     per pose, standoff and spread, each at its close pose (the palm backed off by the standoff along -out).
 
     The closing axis may be matched either way round (x or -x): the roll nearer the joint's mid-range that
     reaches the pose is taken first. ``point_index`` of each candidate is the index of its pose.
     ``object_points`` (N, 3) [m]: the target's points, for the aperture rule (None: no object to clear).
+    ``support``: the support plane the distal links may rest on (``search.support``), or None.
     """
     T_targets = np.asarray(T_targets, dtype=np.float64).reshape(-1, 4, 4)
     t0 = time.perf_counter()
@@ -108,7 +111,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
                     counts["too_wide"] += 1
                     continue
                 found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff,
-                                         start, None if translate else start + config.opening_relax)
+                                         start, None if translate else start + config.opening_relax, support)
                 if found is None:
                     counts["no_free_opening"] += 1
                     continue

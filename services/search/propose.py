@@ -27,6 +27,7 @@ from .errors import SearchError
 from .orthogonal import OrthogonalConfig, PalmTarget, orthogonal_grasps, stack_poses
 from .pose import configure_poses
 from .result import SearchResult
+from .support import FingertipSupport
 
 __all__ = ["PROPOSAL_STRATEGIES", "Proposal", "ProposalStrategy", "propose"]
 
@@ -58,7 +59,8 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
             config: SearchConfig = SearchConfig(), seed: int = 0,
             orthogonal: OrthogonalConfig = OrthogonalConfig(),
             componentwise: ComponentwiseConfig = ComponentwiseConfig(),
-            support: tuple[np.ndarray, float] | None = None) -> Proposal:
+            support: tuple[np.ndarray, float] | None = None,
+            fingertips: FingertipSupport | None = None) -> Proposal:
     """Candidates proposed by a seed 002 strategy for one object.
 
     Args:
@@ -73,6 +75,8 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
         componentwise: the componentwise strategy's settings.
         support: the support plane (unit normal (3,), offset [m]) the planners complete the points down to
             (``OrthogonalConfig.column_layers``), or None.
+        fingertips: the support plane the distal links may rest on in ``configure_poses`` (``search.support``),
+            or None.
 
     Raises:
         SearchError: the strategy is unknown, or its planner cannot plan on these points (too few, not finite).
@@ -87,5 +91,6 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
     else:
         component, targets = componentwise_grasps(points_world, geom, replace(componentwise, orthogonal=ortho),
                                                   seed=seed, support=support)
-    result = configure_poses(stack_poses(targets), obstacle, model, config, object_points=points_world)
+    result = configure_poses(stack_poses(targets), obstacle, model, config, object_points=points_world,
+                             support=fingertips)
     return Proposal(targets=tuple(targets), component=component, result=result)

@@ -12,7 +12,7 @@ import numpy as np
 from stairgrasp import protocol as p
 
 from ..convert import candidates_to_wire, funnel_to_wire
-from ..robot_model import RobotModel, obstacle_from_points
+from ..robot_model import Obstacle, RobotModel, obstacle_from_points
 from ..robot_model.compiled import warm_up
 from ..robots import RobotCache
 from ..runtime import BuildContext, CallContext, Caller, Service, Verb
@@ -22,6 +22,7 @@ from .errors import SearchError
 from .expand import expand
 from .propose import propose
 from .result import SearchResult
+from .support import FingertipSupport, fingertip_support
 
 __all__ = ["CONFIG", "SearchHandler", "build"]
 
@@ -30,11 +31,17 @@ log = logging.getLogger(__name__)
 CONFIG = SearchConfig
 
 
-def _obstacle(scene: p.Scene):
-    """The scene's coal octree and the milliseconds it took to build."""
+def _obstacle(scene: p.Scene, config: SearchConfig) -> tuple[Obstacle, FingertipSupport | None, float]:
+    """The scene's coal octree, the support the fingertips may rest on (with a plane in the scene and
+    ``config.fingertips_on_support``; else None) and the milliseconds they took to build."""
     t0 = time.perf_counter()
-    obstacle = obstacle_from_points(np.asarray(scene.cloud.points, np.float64))
-    return obstacle, (time.perf_counter() - t0) * 1e3
+    points = np.asarray(scene.cloud.points, np.float64)
+    obstacle = obstacle_from_points(points)
+    support = None
+    if scene.plane is not None and config.fingertips_on_support:
+        support = fingertip_support(points, np.asarray(scene.labels), np.asarray(scene.plane.normal, np.float64),
+                                    float(scene.plane.offset), config.support_band, config.support_tolerance)
+    return obstacle, support, (time.perf_counter() - t0) * 1e3
 
 
 def _to_wire(robot: str, model: RobotModel, result: SearchResult, ms_occupancy: float) -> p.Candidates:
@@ -49,7 +56,7 @@ class SearchHandler:
 
     def expand(self, request: p.ExpandRequest, ctx: CallContext) -> p.Candidates:
         robot = self.robots.get(request.robot)
-        obstacle, ms_occupancy = _obstacle(request.scene)
+        obstacle, support, ms_occupancy = _obstacle(request.scene, self.config)
         cone = request.approach_cone
         ws = request.workspace
         try:
@@ -64,7 +71,8 @@ class SearchHandler:
                             segment_ids=np.asarray(request.scene.grasp_segments),
                             cloud=np.asarray(request.scene.cloud.points, np.float64),
                             labels=np.asarray(request.scene.labels),
-                            only=None if request.points is None else (request.points.start, request.points.stop))
+                            only=None if request.points is None else (request.points.start, request.points.stop),
+                            support=support)
         except SearchError as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, str(e), stage="search") from None
         wire = _to_wire(request.robot, robot.model, result, ms_occupancy)
@@ -76,12 +84,12 @@ class SearchHandler:
         scene = request.scene
         segment = proposal_segment(scene, request.target)
         points = np.asarray(scene.cloud.points, np.float64)[np.asarray(scene.labels) == segment]
-        obstacle, ms_occupancy = _obstacle(scene)
+        obstacle, fingertips, ms_occupancy = _obstacle(scene, self.config)
         try:
             support = None if scene.plane is None else (np.asarray(scene.plane.normal, np.float64),
                                                         float(scene.plane.offset))
             proposal = propose(points, obstacle, robot.model, request.strategy, self.config, seed=request.seed,
-                               support=support)
+                               support=support, fingertips=fingertips)
         except SearchError as e:
             raise p.ProtocolError(p.ErrorCode.NO_CANDIDATES, f"{request.strategy} planner: {e}",
                                   stage="propose") from None
