@@ -880,7 +880,9 @@ def test_a_scene_without_a_plane_is_searched_as_before(wam, wam_low_box) -> None
     plane = p.Plane(normal=(0.0, 0.0, 1.0), offset=table_z)
     none, without = search(scene(None))
     off, switched_off = search(scene(plane), SearchConfig(fingertips_on_support=False))
-    support, with_plane = search(scene(plane))
+    support, with_plane = search(scene(plane), SearchConfig(fingertips_on_support=True))
+    _, default = search(scene(plane))  # an option, off by default
+    assert candidate_keys(default.candidates) == candidate_keys(switched_off.candidates)
     today = expand(grasp.astype(np.float64), obstacle_from_points(cloud.astype(np.float32).astype(np.float64)), wam,
                    segment_ids=np.zeros(3, np.int64), cloud=cloud.astype(np.float32).astype(np.float64),
                    labels=labels)

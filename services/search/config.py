@@ -82,7 +82,9 @@ class SearchConfig:
             against the scene without the plane's points and against the plane itself (``search.support``): a
             preshape's fingertips may rest on the table (the octree's 1 cm cells of the table's noisy points
             reach up to about 1 cm above it, which refused every wrap of a 3-5 cm object whose fingertips reach
-            the table); False: every hand geom against the whole scene, as without a plane.
+            the table); False (the default: measured no better on seed 002's set, ``bench orthogonal`` 62% against
+            64%, nor on ``bench single``, 65% both, for 3% more search time; docs/architecture.md): every hand
+            geom against the whole scene, as without a plane.
         support_tolerance: how far below the support plane a distal link may reach at the close pose [m]: the
             perceived plane's error (0.3 mm on a STAIR 2 frame of seed 002's powerstrip: RANSAC and least squares
             over thousands of points with about 3 mm of noise each) and a margin, a fifth of the BarrettHand
@@ -107,7 +109,7 @@ class SearchConfig:
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_solutions=1, n_random_seeds=1))
     closed_form_ik: bool = True
     grid_min_configs: int = 1000
-    fingertips_on_support: bool = True
+    fingertips_on_support: bool = False
     support_tolerance: float = 0.002
     support_band: float = 0.015
 
