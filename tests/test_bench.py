@@ -242,6 +242,34 @@ def test_ceiling_is_the_same_for_any_jobs_and_its_counts_add_up(tmp_path: Path) 
     assert "| **all** |  | 2 |" in one["markdown"]
 
 
+def test_ceiling_nudged_trials_reproduce_without_a_nudge_and_the_oracle_picks_the_most_robust(tmp_path: Path) -> None:
+    """`bench ceiling --repeat`: with a nudge of 0 mm and 0 deg every repeat is the un-nudged trial again (the
+    trials are deterministic); with the default nudge the records are the same for any --jobs, each candidate's
+    nudged holds lie in [0, repeat], the oracle scores the mean un-nudged outcome of the candidates with the most
+    nudged holds, and the figures add up."""
+    still = _run("ceiling", tmp_path / "still", trials=2, seed=0, jobs=1,
+                 params=(("probe", 3), ("repeat", 2), ("nudge_mm", 0.0), ("nudge_deg", 0.0)))
+    for r in still["records"]:
+        assert r["nudged_held"] == [2 * h for h in r["probed_held"]]
+        assert r["oracle_held"] == (1.0 if any(r["probed_held"]) else 0.0) == float(r["ceiling"])
+    one = _run("ceiling", tmp_path / "one", trials=2, seed=0, jobs=1, params=(("probe", 3), ("repeat", 2)))
+    two = _run("ceiling", tmp_path / "two", trials=2, seed=0, jobs=2, params=(("probe", 3), ("repeat", 2)))
+    assert _probes(one) == _probes(two)
+    for r in one["records"]:
+        counts = np.array(r["nudged_held"])
+        assert r["probed"] == sorted(set(r["top"]) | set(r["drawn"])) and 0 <= counts.min() <= counts.max() <= 2
+        best = counts == counts.max()
+        assert r["oracle_held"] == pytest.approx(np.mean(np.array(r["probed_held"])[best]))
+        assert r["robust"] == bool((counts == 2).any())
+        assert r["top1_nudged"] == counts[r["probed"].index(r["top"][0])] / 2
+    overall = one["overall"]
+    assert overall["oracle_rate"] == pytest.approx(np.mean([r["oracle_held"] for r in one["records"]]))
+    assert overall["oracle_rate"] <= overall["ceiling"]
+    assert "### nudged trials (2 a probed candidate" in one["markdown"]
+    assert "oracle_rate" not in _run("ceiling", tmp_path / "plain", trials=1, seed=0, jobs=1,
+                                     params=(("probe", 2),))["overall"]
+
+
 def test_ceiling_from_the_command_line(tmp_path: Path) -> None:
     import subprocess
     import sys

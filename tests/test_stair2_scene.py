@@ -259,3 +259,24 @@ def test_removed_objects_leave_the_view_and_collide_with_nothing_but_the_floor()
             w.remove_objects(["teapot"])
         w.reset(seed=3)  # a reset puts them back on the table
         assert np.all(np.abs(w.object_lowest_z() - w.table_top_z) < 0.004)
+
+
+def test_nudged_objects_move_rigidly_in_the_table_plane_and_big_steps_are_refused() -> None:
+    """`SimWorld.nudge_objects`: the origin shifts by (dx, dy), the orientation turns by dyaw about z, the
+    height and tilt stay; a step over 5 cm or 0.5 rad is refused (it is not a nudge)."""
+    from stairgrasp.adapters.stair2.world import WorldError
+
+    with SimWorld.from_scene(scene_from_dict(_doc()), seed=2, config=NO_ROBOT) as w:
+        w.reset()
+        before = w.object_poses()["b"]
+        w.nudge_objects(0.003, -0.002, math.radians(2.0))
+        after = w.object_poses()["b"]
+        assert np.allclose(after[:3, 3], before[:3, 3] + [0.003, -0.002, 0.0], atol=1e-9)
+        c, s = math.cos(math.radians(2.0)), math.sin(math.radians(2.0))
+        assert np.allclose(after[:3, :3], np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ before[:3, :3], atol=1e-9)
+        w.step(200)  # it rests where it was put
+        assert np.allclose(w.object_poses()["b"][:3, 3], after[:3, 3], atol=1e-3)
+        with pytest.raises(WorldError, match="at most 5 cm"):
+            w.nudge_objects(0.06, 0.0, 0.0)
+        with pytest.raises(WorldError, match="0.5 rad"):
+            w.nudge_objects(0.0, 0.0, 0.6)

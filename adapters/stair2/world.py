@@ -383,6 +383,23 @@ class SimWorld:
             self._n_parked += 1
         mujoco.mj_forward(self.model, d)
 
+    def nudge_objects(self, dx: float, dy: float, dyaw: float) -> None:
+        """Move every object rigidly in the table plane, as it rests: its origin by (``dx``, ``dy``) [m] and
+        its orientation by ``dyaw`` [rad] about the world's z through its origin (a perception error of a few
+        millimetres, for robustness trials); velocities kept (an object at rest has next to none). Raises ``WorldError`` for a step over 5 cm or
+        0.5 rad (not a nudge)."""
+        if not (math.hypot(dx, dy) <= 0.05 and abs(dyaw) <= 0.5):
+            raise WorldError(f"a nudge moves at most 5 cm and 0.5 rad, got ({dx}, {dy}) m, {dyaw} rad")
+        d = self.data
+        q_turn = np.array([math.cos(dyaw / 2), 0.0, 0.0, math.sin(dyaw / 2)])
+        for a in self._obj_qadr:
+            d.qpos[a:a + 2] += (dx, dy)
+            q = np.empty(4)
+            mujoco.mju_mulQuat(q, q_turn, d.qpos[a + 3:a + 7].copy())
+            d.qpos[a + 3:a + 7] = q
+        mujoco.mj_forward(self.model, d)
+        self._objects_rest = self.object_positions()
+
     # ------------------------------------------------------------------ state
 
     def state(self) -> np.ndarray:

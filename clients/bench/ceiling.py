@@ -13,7 +13,12 @@ without the services' network round trips but as they compute (``clients/simloop
 2. fast trials on the true object (``try_candidates(..., fast=True)``, each from the same reset) of the model's
    top 5 and of ``--probe`` K candidates drawn stratified over the grasp points (``stratified_order`` with a
    generator seeded by the trial's request seed); a drawn candidate already tried among the top 5 is not tried
-   again, its result counts for both.
+   again, its result counts for both;
+3. with ``--repeat R``: each probed candidate tried R more times, each with the objects nudged by a few
+   millimetres and degrees in the table plane (``--nudge-mm``, ``--nudge-deg``; a perception error's size). A
+   grasp's outcome turns on millimetres one view does not show, so "any probed candidate held" counts lucky
+   candidates; the nudged trials give each candidate a hold rate, and the *oracle top 1* is what a ranker that
+   knew those rates would score on the un-nudged trial: the share of the ceiling a ranker can reach.
 
 A candidate whose pre-grasp the trial cannot reach (failure ``pregrasp``: nothing was simulated) counts as
 *not held* everywhere: in the top 1, the top 5, the drawn share, the ceiling and the AUC's labels. A trial whose
@@ -25,8 +30,8 @@ holds; the per-scene AUC of the model's scores over the probed candidates (scene
 mean); the *regret*, ceiling minus top 1; overall also top 1 / ceiling. The probe is a sample, so the ceiling is
 a lower bound on the share of scenes with a good candidate. Numbers only; nothing is asserted.
 
-    stairgrasp bench ceiling [--trials 130] [--seed S] [--probe 25] [--jobs J] [--selection-model F] [--json F]
-        [--objects DIR]
+    stairgrasp bench ceiling [--trials 130] [--seed S] [--probe 25] [--repeat 0] [--nudge-mm 3] [--nudge-deg 2]
+        [--jobs J] [--selection-model F] [--json F] [--objects DIR]
 
 The same seed gives the same records for any ``--jobs`` (spawned worker processes, each trial from its own
 scene and seeds, merged by trial index).
@@ -35,6 +40,7 @@ scene and seeds, merged by trial index).
 from __future__ import annotations
 
 import functools
+import math
 import multiprocessing
 import time
 from collections import Counter
@@ -53,7 +59,11 @@ __all__ = ["OPTIONS", "TOP", "ProbeTask", "probe_trial", "run", "summarise"]
 
 TOP = 5  # the model's best candidates tried in every trial
 OPTIONS = (SuiteOption("--probe", int, 25, "candidates drawn stratified over the grasp points and tried besides "
-                                           "the model's top 5"),)
+                                           "the model's top 5"),
+           SuiteOption("--repeat", int, 0, "trials of every probed candidate again with the object nudged (the "
+                                           "oracle's estimate of its hold rate; 0: none)"),
+           SuiteOption("--nudge-mm", float, 3.0, "the nudges' largest shift in the table plane [mm]"),
+           SuiteOption("--nudge-deg", float, 2.0, "the nudges' largest turn about the vertical [deg]"))
 
 
 @dataclass(frozen=True)
@@ -64,10 +74,18 @@ class ProbeTask:
     trial: Trial
     model_path: str
     probe: int
+    repeat: int = 0
+    nudge_m: float = 0.003
+    nudge_rad: float = math.radians(2.0)
 
     def __post_init__(self) -> None:
         if self.probe < 0:
             raise ValueError(f"--probe must be >= 0 (candidates drawn besides the top {TOP}), got {self.probe}")
+        if self.repeat < 0:
+            raise ValueError(f"--repeat must be >= 0 (nudged trials a probed candidate), got {self.repeat}")
+        if not (0.0 <= self.nudge_m <= 0.02 and 0.0 <= self.nudge_rad <= math.radians(10.0)):
+            raise ValueError(f"--nudge-mm must be in [0, 20] and --nudge-deg in [0, 10], got "
+                             f"{self.nudge_m * 1e3} mm, {math.degrees(self.nudge_rad)} deg")
 
 
 @functools.lru_cache(maxsize=4)
@@ -127,26 +145,63 @@ def probe_trial(task: ProbeTask) -> dict[str, Any]:
         results = dict(try_candidates(world, t.world_seed, cands, top + [k for k in drawn if k not in mine],
                                       fast=True))
         t4 = time.perf_counter()
+        nudged = {k: _nudged_holds(world, t, cands, k, task) for k in sorted(results)} if task.repeat else {}
+        t5 = time.perf_counter()
     held = {k: bool(r.held) and r.failure != "pregrasp" for k, r in results.items()}
     probed = sorted(results)
+    if task.repeat:
+        rec.update(probed=probed, probed_held=[held[k] for k in probed], nudged_held=[nudged[k] for k in probed],
+                   repeat=task.repeat)
     rec.update(grasp_points=len(view.perception.grasp_points), candidates=len(cands), top=top,
                top_p_good=[float(p_good[k]) for k in top], top_held=[held[k] for k in top],
                drawn=drawn, drawn_held=[held[k] for k in drawn], reused=len(mine.intersection(drawn)),
                tried=len(results), unreachable=sum(r.failure == "pregrasp" for r in results.values()),
                auc=_auc(p_good[probed].astype(np.float64), np.array([held[k] for k in probed])),
                ms={"capture": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3, "score": (t3 - t2) * 1e3,
-                   "trials": (t4 - t3) * 1e3})
+                   "trials": (t4 - t3) * 1e3, **({"nudged": (t5 - t4) * 1e3} if task.repeat else {})})
     if top:
         rec.update(top1_failure=results[top[0]].failure, top1_lifted=bool(results[top[0]].lifted))
     return _outcome(rec)
 
 
+def _nudged_holds(world: Any, t: Trial, cands: Sequence[Any], k: int, task: ProbeTask) -> int:
+    """How many of ``task.repeat`` fast trials of candidate ``k`` hold, each from the trial's reset with the
+    objects nudged (``SimWorld.nudge_objects``) by a shift drawn uniformly in a disc of radius ``nudge_m`` and a
+    turn uniform in +-``nudge_rad``, from a generator seeded by (request seed, k, repeat): the same for any
+    ``--jobs``. An unreachable pre-grasp does not hold."""
+    from stairgrasp.adapters.stair2.trials import TrialConfig, run_trial
+    from stairgrasp.clients.simloop import as_grasp
+
+    grasp = as_grasp(cands[k])
+    n = 0
+    for r in range(task.repeat):
+        rng = np.random.default_rng([t.request_seed, k, r])
+        radius, angle = task.nudge_m * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)
+        world.reset(seed=t.world_seed)
+        world.nudge_objects(radius * math.cos(angle), radius * math.sin(angle),
+                            rng.uniform(-task.nudge_rad, task.nudge_rad))
+        res = run_trial(world, grasp, TrialConfig(), fast=True)
+        n += bool(res.held) and res.failure != "pregrasp"
+    return n
+
+
 def _outcome(rec: dict[str, Any]) -> dict[str, Any]:
     """``rec`` with its verdicts: ``top1_held``, ``top5_held`` (any), ``drawn_good`` and ``ceiling`` (any probed
-    candidate held); ``held`` = the top 1's (what the progress line counts)."""
+    candidate held); ``held`` = the top 1's (what the progress line counts). With nudged trials (``repeat``):
+    ``oracle_held``, what a ranker that knew every probed candidate's nudged hold rate would score on this
+    trial (the mean un-nudged outcome over the candidates of the highest rate: its expected top 1), ``robust``
+    (some probed candidate held in every nudged trial) and ``top1_nudged`` (the model's top 1's nudged hold
+    rate)."""
     top1 = bool(rec["top_held"][:1] == [True])
     rec.update(top1_held=top1, held=top1, top5_held=any(rec["top_held"]), drawn_good=sum(rec["drawn_held"]),
                ceiling=any(rec["top_held"]) or any(rec["drawn_held"]))
+    if rec.get("repeat") and rec["probed"]:
+        counts, base = np.array(rec["nudged_held"]), np.array(rec["probed_held"], dtype=float)
+        best = counts == counts.max()
+        rec.update(oracle_held=float(base[best].mean()), robust=bool((counts == rec["repeat"]).any()),
+                   top1_nudged=float(counts[rec["probed"].index(rec["top"][0])] / rec["repeat"]))
+    elif rec.get("repeat"):
+        rec.update(oracle_held=0.0, robust=False, top1_nudged=0.0)
     return rec
 
 
@@ -188,7 +243,21 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "tried": sum(r["tried"] for r in records), "unreachable": sum(r["unreachable"] for r in records),
             "perception_failures": sum(r["failure"] is not None for r in records),
             "top1_failures": dict(Counter(r["top1_failure"] or "no candidate" for r in records
-                                          if not r["top1_held"]))}
+                                          if not r["top1_held"])),
+            **_oracle_summary(records, ceiling)}
+
+
+def _oracle_summary(records: Sequence[dict[str, Any]], ceiling: int) -> dict[str, Any]:
+    """With nudged trials: ``oracle_rate`` (mean ``oracle_held``; a trial perception refused scores 0),
+    ``oracle_over_ceiling``, ``robust_ceiling`` (share of trials with a candidate that held in every nudged
+    trial) and ``top1_nudged_rate`` (the model's top 1's mean nudged hold rate); nothing without."""
+    if not any(r.get("repeat") for r in records):
+        return {}
+    n = len(records)
+    oracle = sum(r.get("oracle_held", 0.0) for r in records)
+    return {"oracle_rate": oracle / n, "oracle_over_ceiling": _rate(oracle, ceiling),
+            "robust_ceiling": sum(r.get("robust", False) for r in records) / n,
+            "top1_nudged_rate": sum(r.get("top1_nudged", 0.0) for r in records) / n}
 
 
 def _row(name: str, size: str, g: dict[str, Any]) -> str:
@@ -196,6 +265,25 @@ def _row(name: str, size: str, g: dict[str, Any]) -> str:
     regret = "-" if g["regret"] is None else f"{100.0 * g['regret']:.0f} pts"
     return (f"| {name} | {size} | {g['trials']} | {pct(g['top1_rate'])} | {pct(g['top5_rate'])} | "
             f"{g['drawn_good']}/{g['drawn']} ({pct(g['drawn_share'])}) | {pct(g['ceiling'])} | {regret} | {auc} |")
+
+
+def _oracle_markdown(overall: dict[str, Any], per_class: dict[str, dict[str, Any]], options: BenchOptions) -> str:
+    """The nudged trials' paragraph and table (empty without ``--repeat``)."""
+    if "oracle_rate" not in overall:
+        return ""
+    rows = ["| class | top-1 held | top 1's nudged hold rate | oracle top 1 | ceiling | robust ceiling |",
+            "|---|---|---|---|---|---|"]
+    for c, g in [*per_class.items(), ("**all**", overall)]:
+        rows.append(f"| {c} | {pct(g['top1_rate'])} | {pct(g['top1_nudged_rate'])} | {pct(g['oracle_rate'])} | "
+                    f"{pct(g['ceiling'])} | {pct(g['robust_ceiling'])} |")
+    ratio = overall["oracle_over_ceiling"]
+    return (f"\n### nudged trials ({options.param('repeat')} a probed candidate, the object shifted up to "
+            f"{options.param('nudge_mm')} mm and turned up to {options.param('nudge_deg')} deg)\n\n"
+            + "\n".join(rows)
+            + f"\n\nOracle top 1 / ceiling: {'-' if ratio is None else f'{ratio:.2f}'}. Oracle top 1 = what a "
+            "ranker that knew each probed candidate's hold rate under the nudges (and nothing of the un-nudged "
+            "trial) would score: the mean un-nudged outcome of the candidates with the most nudged holds. Robust "
+            "ceiling = trials where a probed candidate held in every nudged trial.\n")
 
 
 def run(options: BenchOptions) -> dict[str, Any]:
@@ -209,7 +297,10 @@ def run(options: BenchOptions) -> dict[str, Any]:
     probe = int(options.param("probe"))
     model_path = options.selection_model or str(SHIPPED_MODEL_PATH)
     _model(model_path)  # an unreadable model file fails here, before any worker starts
-    tasks = [ProbeTask(t, model_path, probe) for t in trials_for(options, suite="ceiling")]
+    repeat = int(options.param("repeat"))
+    tasks = [ProbeTask(t, model_path, probe, repeat, float(options.param("nudge_mm")) * 1e-3,
+                       math.radians(float(options.param("nudge_deg"))))
+             for t in trials_for(options, suite="ceiling")]
     bar = Progress("ceiling", len(tasks))
     t0 = time.perf_counter()
     records = []
@@ -241,7 +332,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
           f"tried. Top-1 failure stages: {fails or 'none'}. Perception refused {overall['perception_failures']} "
           f"frames. {overall['candidates_mean'] or 0:.0f} candidates a trial on average. Capture + search + score "
           f"p50 {before_trials['p50']:.0f} ms (a worker's first includes loading the compiled kernels); {wall:.0f} s "
-          f"wall with {options.jobs} job(s).\n")
+          f"wall with {options.jobs} job(s).\n" + _oracle_markdown(overall, per_class, options))
     result: dict[str, Any] = {
         "trials": len(records), "probe": probe, "top": TOP, "selection_model": model_path,
         "success_rate": overall["top1_rate"], "lift_rate": overall["top1_lift_rate"],
