@@ -275,12 +275,16 @@ def test_ceiling_from_the_command_line(tmp_path: Path) -> None:
     import sys
 
     out = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", "ceiling", "--trials", "2",
-                          "--probe", "3", "--json", "ceiling.json"], capture_output=True, text=True, timeout=600,
-                         cwd=tmp_path)
+                          "--probe", "3", "--repeat", "1", "--nudge-mm=1.5", "--json", "ceiling.json"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("## ceiling (2 trials, seed 0, the model's top 5 + 3 drawn a trial")
+    assert "### nudged trials (1 a probed candidate, the object shifted up to 1.5 mm and turned up to 2.0 deg)" \
+        in out.stdout
     result = json.loads((tmp_path / "ceiling.json").read_text())
-    assert result["suite"] == "ceiling" and result["trials"] == 2 and result["options"]["params"] == [["probe", 3]]
+    assert result["suite"] == "ceiling" and result["trials"] == 2
+    assert result["options"]["params"] == [["probe", 3], ["repeat", 1], ["nudge_mm", 1.5], ["nudge_deg", 2.0]]
+    assert all(len(r["nudged_held"]) == len(r["probed"]) for r in result["records"])
     assert all(len(r["drawn"]) <= 3 for r in result["records"]) and set(result["per_class"]) == {"ball", "apple"}
     assert (tmp_path / "bench-results" / "ceiling" / "ceiling.md").read_text() == result["markdown"]
 
