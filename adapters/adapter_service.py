@@ -14,7 +14,7 @@ from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.robot_model.entry import RobotEntry
 from stairgrasp.services.runtime import CallContext, Service
 
-__all__ = ["AdapterService", "SensingVerbs", "require_robot_joints"]
+__all__ = ["AdapterService", "SensingVerbs", "preshape_index", "require_robot_joints"]
 
 
 def require_robot_joints(entry: RobotEntry, trajectory: p.Trajectory) -> None:
@@ -23,6 +23,22 @@ def require_robot_joints(entry: RobotEntry, trajectory: p.Trajectory) -> None:
     if names != list(entry.joint_names):
         raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"trajectory joints must be {list(entry.joint_names)}, got "
                               f"{names}", stage="execute")
+
+
+def preshape_index(positions: np.ndarray, n_arm: int, preshape: np.ndarray, tol: float = 1e-6) -> int:
+    """The waypoint at which a plan's hand takes its preshape: 0 when it does so in place at the start (the
+    planner's first choice), else the first row whose hand joints are the preshape, once the arm has moved (the
+    planner pre-shapes at the pre-grasp when the hand cannot take the preshape at the start: the WAM's home
+    folds the hand beside its shoulder, where a spread finger strikes the upper arm; ``planning.plan``).
+    ``positions`` (N, n_arm + n_hand): the trajectory's rows up to the approach's start; a plan whose hand never
+    reaches ``preshape`` there gives 0."""
+    arm, hand = positions[:, :n_arm], positions[:, n_arm:]
+    if hand.shape[1] != np.shape(preshape)[0] or hand.shape[0] == 0:
+        return 0
+    at = np.flatnonzero(np.all(np.abs(hand - preshape) <= tol, axis=1))
+    if at.size == 0 or np.abs(arm[: at[0] + 1] - arm[0]).max() <= tol:
+        return 0
+    return int(at[0])
 
 
 class SensingVerbs:

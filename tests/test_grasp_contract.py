@@ -181,3 +181,46 @@ class _NoLog:
 
 class _NoCtx:
     log = _NoLog()
+
+
+def test_execute_pre_shapes_where_the_trajectory_does(monkeypatch) -> None:
+    """A trajectory whose hand keeps its start shape through the transit and takes the preshape at the
+    pre-grasp (the planner's ``preshape_at_pregrasp``) is executed so: the hand at the start shape first, at the
+    preshape once the arm is at the pre-grasp; one pre-shaped from the start gets the preshape at once."""
+    robot = stair2_robot()
+    adapter = SimAdapter(scene="table_box", seed=0)
+    try:
+        world = adapter.world
+        grasp = _candidate_grasp(world, robot)
+        start_hand = np.asarray(world.state()[7:], np.float64)
+        transit = JointTrajectory.straight(world.q_arm(), grasp.approach[0], speed=1.0)
+        times = np.r_[transit.times, transit.times[-1] + 0.05 * np.arange(1, len(grasp.approach) + 2)]
+        arm = np.vstack((transit.q, grasp.approach[:1], grasp.approach))  # the pre-grasp twice: the hand moves there
+        names = list(adapter.entry.arm_joints) + list(adapter.entry.hand.joint_names)
+        placed = []
+        real = trials_module.set_hand
+
+        def spy(m, d, q, *a, **k):
+            placed.append((np.asarray(q).copy(), world.q_arm().copy()))
+            return real(m, d, q, *a, **k)
+
+        monkeypatch.setattr(trials_module, "set_hand", spy)
+        for late in (True, False):
+            hand = np.tile(grasp.q_hand, (len(arm), 1))
+            if late:
+                hand[: len(transit.q)] = start_hand
+            traj = p.Trajectory(joint_names=names, positions=np.hstack((arm, hand)), times=times)
+            request = p.ExecuteRequest(trajectory=traj, approach_at=len(transit.q), close_at=len(arm) - 1,
+                                       spread="power", opening=0.4)
+            placed.clear()
+            world.reset(seed=0)
+            assert adapter.execute(request, _NoCtx()).executed
+            if late:
+                np.testing.assert_allclose(placed[0][0], start_hand, atol=1e-12)
+                np.testing.assert_allclose(placed[1][0], grasp.q_hand, atol=1e-12)
+                assert np.abs(placed[1][1] - grasp.approach[0]).max() < 0.05  # at the pre-grasp
+            else:
+                np.testing.assert_allclose(placed[0][0], grasp.q_hand, atol=1e-12)
+                assert not any(np.allclose(q, start_hand) for q, _ in placed[:2])
+    finally:
+        adapter.close()

@@ -165,6 +165,42 @@ def test_plan_around_wall_is_collision_free_and_ends_lifted(model, wall_plan, wa
     assert dense_recheck(model, plan, wall_scene, PlanningConfig()) == []
 
 
+def test_a_preshape_the_start_cannot_take_is_taken_at_the_pre_grasp(model, wall_scene) -> None:
+    """At the WAM's home the hand is folded beside the shoulder: the balanced spread's finger 1 strikes the upper
+    arm there, so by default the candidate fails (``preshape_collision``); with ``preshape_at_pregrasp`` the plan
+    keeps the start's hand through the transit and pre-shapes at the pre-grasp, the arm still; a power preshape, free at home, is taken in place at the start as before. The adapters find where
+    (``preshape_index``) and the whole motion passes the robot model's own checks."""
+    from stairgrasp.adapters.adapter_service import preshape_index
+
+    home = np.concatenate((np.asarray(model.home_q_arm), ROBOT.hand.joint_values("power", 0.0)))
+    q = solve_ik(model, np.array([0.6, -0.31, 0.90]), DOWN, IK_SEED)[0]
+    planner = new_planner(model, preshape_at_pregrasp=True)
+    q_balanced = ROBOT.hand.joint_values("balanced", 0.3)
+    refused = Candidate(q_arm=q, q_hand=q_balanced, T_world_palm=model.fk(model.q_full(q, q_balanced)),
+                        spread="balanced", opening=0.3, point_index=0)
+    with pytest.raises(NoPathError) as e:  # the default: the preshape at the start or not at all
+        new_planner(model).plan(wall_scene, home, [refused])
+    assert [a.reason for a in e.value.attempts] == ["preshape_collision"]
+    for spread, at_start in (("balanced", False), ("power", True)):
+        q_hand = ROBOT.hand.joint_values(spread, 0.3)
+        assert model.self_collision(model.q_full(home[:7], q_hand)) is not at_start
+        cand = Candidate(q_arm=q, q_hand=q_hand, T_world_palm=model.fk(model.q_full(q, q_hand)), spread=spread,
+                         opening=0.3, point_index=0)
+        plan = planner.plan(wall_scene, home, [cand])
+        a, _ = plan.segment("approach")
+        k = preshape_index(plan.positions[: a + 1], 7, q_hand)
+        hand, arm = plan.positions[: a + 1, 7:], plan.positions[: a + 1, :7]
+        np.testing.assert_allclose(hand[-1], q_hand, atol=1e-9)
+        if at_start:
+            assert k == 0 and np.abs(arm[: np.flatnonzero(np.all(np.abs(hand - q_hand) < 1e-9, axis=1))[0]]
+                                     - home[:7]).max() < 1e-9
+        else:
+            m = int(np.flatnonzero(np.any(np.abs(hand - home[7:]) > 1e-9, axis=1))[0])  # the hand starts moving
+            assert 0 < m <= k <= a and np.abs(arm[m - 1] - home[:7]).max() > 0.5  # once the arm is far from home
+            np.testing.assert_allclose(arm[m - 1:], np.tile(arm[a], (a - m + 2, 1)), atol=1e-9)  # in place
+        assert dense_recheck(model, plan, wall_scene, PlanningConfig()) == []
+
+
 def test_trajectory_respects_velocity_and_acceleration_limits(wall_plan) -> None:
     t, q = wall_plan.times, wall_plan.positions
     assert np.all(np.diff(t) > 0)

@@ -191,3 +191,41 @@ def test_trials_are_deterministic_and_the_physics_honest(world: SimWorld) -> Non
     m = world.model
     assert np.allclose(m.opt.gravity, [0.0, 0.0, -9.81])
     assert np.all(m.geom_friction[:, 0] <= 1.0)
+
+
+def test_a_plan_that_pre_shapes_at_the_pre_grasp_keeps_the_start_hand_through_the_transit(world: SimWorld,
+                                                                                            monkeypatch) -> None:
+    """``transit_hand`` (the adapter's reading of a plan that pre-shapes at the pre-grasp): the hand is placed
+    at it for the transit and at the grasp's preshape only once the arm is at the pre-grasp; the grasp holds as
+    with the preshape from the start. A malformed one is refused."""
+    import stairgrasp.adapters.stair2.trials as trials
+
+    grasp = Grasp(_grasp_q(world), spread="balanced", opening=0.3)
+    world.reset(seed=0)
+    start = world.q_arm()
+    kin = trials.ArmKinematics(world, TrialConfig().damping)
+    q_pre = trials._solve_approach(kin, grasp.q_arm, kin.palm_pose(grasp.q_arm), TrialConfig().approach_distance)[0][0]
+    path = JointTrajectory.straight(start, q_pre)
+    placed = []
+    real = trials.set_hand
+
+    def spy(m, d, q, *a, **k):
+        placed.append((np.asarray(q).copy(), world.q_arm().copy()))
+        return real(m, d, q, *a, **k)
+
+    monkeypatch.setattr(trials, "set_hand", spy)
+    open_power = BARRETT_HAND.joint_values("power", 0.0)
+    r = run_trial(world, grasp, fast=False, trajectory=path, transit_hand=open_power)
+    assert r.held
+    np.testing.assert_allclose(placed[0][0], open_power)
+    np.testing.assert_allclose(placed[0][1], start, atol=1e-9)
+    np.testing.assert_allclose(placed[1][0], grasp.q_hand)
+    assert np.abs(placed[1][1] - q_pre).max() < 0.05 and np.abs(placed[1][1] - start).max() > 0.3
+    placed.clear()
+    world.reset(seed=0)
+    assert run_trial(world, grasp, fast=False, trajectory=JointTrajectory.straight(world.q_arm(), q_pre)).held
+    assert len(placed) == 1 and np.allclose(placed[0][0], grasp.q_hand)  # without it: the preshape at the start
+    world.reset(seed=0)
+    with pytest.raises(TrialError, match="transit_hand"):
+        run_trial(world, grasp, fast=False, trajectory=JointTrajectory.straight(world.q_arm(), q_pre),
+                  transit_hand=np.zeros(3))

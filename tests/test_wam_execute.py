@@ -104,7 +104,8 @@ def test_malformed_plans_are_refused_before_any_motion(plan) -> None:
     world, sim, host, driver, loop = _rig(chosen, g, "wam-exec-3")
     try:
         q0 = loop.q.copy()
-        for kwargs, match in (({"spread": 4.0}, "spread"), ({"approach_at": 5, "close_at": 2}, "approach_at")):
+        for kwargs, match in (({"spread": 4.0}, "spread"), ({"approach_at": 5, "close_at": 2}, "approach_at"),
+                              ({"preshape_at": 3}, "preshape_at")):
             args = {"approach_at": 0, "close_at": close_at, **kwargs}
             with pytest.raises(WamError, match=match):
                 execute_grasp(loop, driver, T, P, args.pop("approach_at"), args.pop("close_at"), **args)
@@ -113,5 +114,37 @@ def test_malformed_plans_are_refused_before_any_motion(plan) -> None:
         with pytest.raises(WamError, match="starts"):
             execute_grasp(loop, driver, T, far, 0, close_at)
         assert np.max(np.abs(loop.q - q0)) < 0.003
+    finally:
+        _close(world, sim, host, loop)
+
+
+def test_the_hand_pre_shapes_where_the_plan_does(plan) -> None:
+    """A plan that pre-shapes at the end of its transit (``preshape_at``: the planner does so when the hand
+    cannot take the preshape at the start) moves the spread and opens the fingers only once the arm is there,
+    then approaches, closes and lifts as before."""
+    chosen, g, P, T, close_at = plan
+    start = g.approach[0] + np.array([0.15, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    W, Tw, _ = time_parameterise(np.vstack((start, g.approach[0])), 0.5 * np.array(STAIR2.velocity_limits),
+                                 0.5 * np.array(STAIR2.acceleration_limits), 0.01)
+    k = len(W) - 1  # the transit's end: the pre-grasp
+    Q, times = np.vstack((W, P[1:])), np.concatenate((Tw, Tw[-1] + T[1:] - T[0]))
+    world, sim, host, driver, loop = _rig(chosen, g, "wam-exec-4")
+    try:
+        world.set_arm(start)
+        loop.stop()
+        loop = ControlLoop(driver, deadline_tolerance=float("inf"))
+        loop.start()
+        at_spread = []
+        orig = driver.move_spread
+
+        def spread(angle):
+            at_spread.append(loop.q.copy())
+            return orig(angle)
+
+        driver.move_spread = spread
+        run = execute_grasp(loop, driver, times, Q, k, k + close_at, guard_torque=30.0, preshape_at=k)
+        assert run.stages == ["open", "transit", "approach", "close", "lift"] and loop.fault is None
+        assert len(at_spread) == 1 and np.abs(at_spread[0] - g.approach[0]).max() < 0.02  # at the pre-grasp
+        assert np.abs(at_spread[0] - start).max() > 0.1  # not at the start
     finally:
         _close(world, sim, host, loop)

@@ -21,7 +21,7 @@ from stairgrasp import protocol as p
 from stairgrasp.services.robots import describe_entry
 from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
 
-from ..adapter_service import AdapterService, SensingVerbs
+from ..adapter_service import AdapterService, SensingVerbs, preshape_index
 
 from .rehearsal import Rehearsal, RehearsalConfig, RehearsalError
 from .robot import STAIR2
@@ -111,12 +111,17 @@ class SimAdapter(SensingVerbs):
         try:
             grasp = Grasp(q_arm=q[c], spread=request.spread, opening=request.opening, approach=q[a:c + 1])
             path = JointTrajectory(times=t, q=q[: a + 1]) if t.size >= 2 else None
+            rows = np.asarray(traj.positions[: a + 1])
+            k = preshape_index(rows, self.n_arm, grasp.q_hand) \
+                if list(names[self.n_arm:]) == list(self.entry.hand.joint_names) else 0
+            transit_hand = rows[0, self.n_arm:] if k > 0 else None  # the plan pre-shapes at the pre-grasp
             with self.lock:
                 start = self.world.q_arm()
                 if np.abs(start - q[0]).max() > 0.05:
                     raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, "the trajectory does not start at the robot's "
                                           f"state (off by {np.abs(start - q[0]).max():.3f} rad)", stage="execute")
-                result = run_trial(self.world, grasp, self.trial, fast=path is None, trajectory=path)
+                result = run_trial(self.world, grasp, self.trial, fast=path is None, trajectory=path,
+                                   transit_hand=None if path is None else transit_hand)
         except TrialError as e:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"cannot execute: {e}", stage="execute") from None
         if result.palm_path.shape[0]:

@@ -539,7 +539,7 @@ def _lift_until_clear(tr: _Trial, T_low: np.ndarray, rise_s: float) -> float:
 
 
 def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig(), fast: bool = True,
-              trajectory: JointTrajectory | None = None) -> TrialResult:
+              trajectory: JointTrajectory | None = None, transit_hand: np.ndarray | None = None) -> TrialResult:
     """Execute one grasp in ``world`` from its current state and judge it.
 
     Args:
@@ -550,6 +550,9 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
             planner's, retimed from 0), or to the grasp itself (the approach is then already done); if None
             a joint-space line at 1 rad/s is used (it is not collision-checked). The hand preshape is
             placed kinematically at the start in both modes.
+        transit_hand: full mode with a ``trajectory`` only: the hand's joints along it (the plan's shape at the
+            start, when the plan pre-shapes at the pre-grasp: ``planning.plan``); the hand is placed at them at
+            the start and at the preshape at the pre-grasp. None: the preshape from the start.
 
     Returns the ``TrialResult``; a grasp whose pre-grasp cannot be reached within the joint limits fails
     at ``pregrasp`` without simulating. Raises ``TrialError`` on malformed inputs.
@@ -594,12 +597,18 @@ def run_trial(world: SimWorld, grasp: Grasp, config: TrialConfig = TrialConfig()
     if not ok:
         return result(False, False, None, math.nan, math.nan, 0, "pregrasp")
 
-    set_hand(tr.m, tr.d, grasp.q_hand)  # the preshape, placed kinematically in both modes
+    preshape = grasp.q_hand
+    in_transit = preshape if transit_hand is None or traj is None else np.asarray(transit_hand, np.float64)
+    if in_transit.shape != preshape.shape or not np.all(np.isfinite(in_transit)):
+        raise TrialError(f"transit_hand must be {preshape.shape[0]} finite hand joints, got {in_transit.shape}")
+    set_hand(tr.m, tr.d, in_transit)  # the preshape (or the plan's transit shape), placed kinematically
     if traj is None:
         world.set_arm(q_pre)
         tr.q_ref = q_pre.copy()
     else:
         tr.follow(traj)
+        if in_transit is not preshape:  # the plan pre-shapes here, at the end of its transit
+            set_hand(tr.m, tr.d, preshape)
         tr.hold(cfg.settle_s)
         at_pre = np.abs(world.q_arm() - q_pre).max() <= 0.05
         if not at_pre and np.abs(world.q_arm() - q_grasp).max() > 0.05:

@@ -7,8 +7,10 @@ times, the indices where the approach starts and the hand closes) and runs them 
    it at the plan's pre-shape). Moving the fingers to the plan's opening needs the hand's position command
    (``M`` to ``DP``), which is not built (nor simulated by the puck bus): fully open fingers reach out flat and
    can strike what a partly closed pre-shape clears. The spread goes to the plan's (``DP`` then ``M`` on the
-   spread puck) with the fingers' opening, before the transit; a spread outside [0, pi] is refused before any
-   motion, ``WamError("invalid")``;
+   spread puck) with the fingers' opening, before the transit or, when the plan pre-shapes at its waypoint
+   ``preshape_at`` (the planner does so at the pre-grasp when the hand cannot take the preshape at the start:
+   at the WAM's home a spread finger strikes the upper arm), once the arm is there; a spread outside [0, pi]
+   is refused before any motion, ``WamError("invalid")``;
 2. transit: the waypoints up to ``approach_at``, tracked by the loop's PD with gravity compensated;
 3. the approach: the waypoints from ``approach_at`` to ``close_at`` as a guarded move (the loop holds where the
    arm is when the PD effort passes ``guard_torque``: the palm met something);
@@ -67,32 +69,40 @@ def _wait(loop: ControlLoop, seconds: float | None = None, timeout: float = 120.
 
 def execute_grasp(loop: ControlLoop, driver: WamDriver, times: np.ndarray, q_arm: np.ndarray, approach_at: int,
                   close_at: int, spread: float = 0.0, guard_torque: float = 12.0, close_s: float = 1.5,
-                  hold_s: float = 2.0, open_s: float = 1.0, open_hand: bool = True) -> GraspRun:
+                  hold_s: float = 2.0, open_s: float = 1.0, open_hand: bool = True,
+                  preshape_at: int = 0) -> GraspRun:
     """Run the planned grasp (module docstring). ``times`` (N,) [s], ``q_arm`` (N, 7) [rad]; ``spread`` [rad] the
-    plan's BarrettHand spread. Raises ``WamError`` (``invalid`` before any motion for a malformed plan or a
-    spread other than 0; the loop's fault during it)."""
+    plan's BarrettHand spread; ``preshape_at`` the waypoint (0 .. ``approach_at``) where the hand takes it.
+    Raises ``WamError`` (``invalid`` before any motion for a malformed plan or a spread outside [0, pi]; the
+    loop's fault during it)."""
     t = np.asarray(times, dtype=np.float64)
     q = np.asarray(q_arm, dtype=np.float64)
     if t.ndim != 1 or q.shape != (len(t), 7) or len(t) < 2 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
         raise WamError("invalid", f"the plan must be (N >= 2,) times and (N, 7) finite joints, got {t.shape}, "
                        f"{q.shape}")
-    if np.any(np.diff(t) <= 0) or not 0 <= approach_at <= close_at < len(t):
-        raise WamError("invalid", "times must increase and 0 <= approach_at <= close_at < N")
+    if np.any(np.diff(t) <= 0) or not 0 <= preshape_at <= approach_at <= close_at < len(t):
+        raise WamError("invalid", "times must increase and 0 <= preshape_at <= approach_at <= close_at < N")
     if not (np.isfinite(spread) and 0.0 <= spread <= np.pi):
         raise WamError("invalid", f"spread must be in [0, pi] rad, got {spread}")
     if np.max(np.abs(q[0] - loop.q)) > START_TOLERANCE:
         raise WamError("invalid", f"the plan starts {np.max(np.abs(q[0] - loop.q)):.3f} rad from the arm's state")
     run = GraspRun()
+
+    def follow(a: int, b: int, guard: float | None = None) -> None:
+        if b > a:  # each piece starts LEAD s from now, from the loop's setpoint (the loop adds that row)
+            loop.follow(t[a:b + 1] - t[a] + LEAD, q[a:b + 1], guard_torque=guard)
+            _wait(loop)
+
+    follow(0, preshape_at)  # to where the plan pre-shapes (nothing when it does so at the start)
     if open_hand:
         driver.move_spread(spread)
         driver.hand_command("O", pucks=FINGERS)
         _wait(loop, open_s)
         run.stages.append("open")
-    for name, a, b, guard in (("transit", 0, approach_at, None), ("approach", approach_at, close_at, guard_torque)):
-        if b > a:  # each piece starts LEAD s from now, from the loop's setpoint (the loop adds that row)
-            loop.follow(t[a:b + 1] - t[a] + LEAD, q[a:b + 1], guard_torque=guard)
-            _wait(loop)
-        run.stages.append(name)
+    follow(preshape_at, approach_at)
+    run.stages.append("transit")
+    follow(approach_at, close_at, guard_torque)
+    run.stages.append("approach")
     run.stopped_at_contact = bool(loop.guard_tripped)
     driver.hand_command("C", pucks=FINGERS)  # the fingers only: C on the spread puck turns the spread to 180 deg
     _wait(loop, close_s)

@@ -36,7 +36,7 @@ from stairgrasp.services.convert import frame_to_wire
 from stairgrasp.services.robots import describe_entry
 from stairgrasp.services.runtime import BuildContext, CallContext, Service, Verb
 
-from ..adapter_service import AdapterService, require_robot_joints
+from ..adapter_service import AdapterService, preshape_index, require_robot_joints
 from ..registry import get_robot
 from .can_protocol import FINGER_COUNTS_CLOSED, SPREAD_COUNTS_FULL
 
@@ -239,6 +239,10 @@ class WamAdapter:
                                   f"{sorted(spreads)}", stage="execute")
         q = np.asarray(traj.positions, np.float64)
         times = np.asarray(traj.times, np.float64) - float(traj.times[0])
+        preshape = 0
+        if 0 <= request.approach_at < len(q):  # where the hand takes its preshape (execute_grasp checks the rest)
+            preshape = preshape_index(q[: request.approach_at + 1], len(self.entry.arm_joints),
+                                      self.entry.hand.joint_values(request.spread, float(request.opening)))
         z0 = None if self.world is None else self.world.object_positions()[:, 2].copy()
         with self.lock:
             if self.loop is None or not self.loop.running or self.loop.state != "running":
@@ -255,7 +259,8 @@ class WamAdapter:
                 raise self._failed(e) from None
             try:
                 run = execute_grasp(self.loop, self.driver, times, q[:, :7], request.approach_at, request.close_at,
-                                    spread=spreads[request.spread], guard_torque=self.config.guard_torque)
+                                    spread=spreads[request.spread], guard_torque=self.config.guard_torque,
+                                    preshape_at=preshape)
             except WamError as e:
                 raise self._failed(e) from None
         stopped = [c < ON_OBJECT * FINGER_COUNTS_CLOSED for c in run.finger_counts]

@@ -32,6 +32,14 @@ class PlanningConfig:
         roadmap_size: roadmap vertices (uniform samples in the joint limits).
         roadmap_neighbours: k of the k-nearest-neighbour roadmap graph.
         prm_fallback_rrtconnect: when the roadmap has no valid path, try RRTConnect in the candidate's time left.
+        preshape_at_pregrasp: when the hand cannot take the candidate's preshape at the start (at the WAM's home
+            the balanced spread's finger 1 strikes the upper arm, so every balanced candidate fails there with
+            ``preshape_collision``), keep the start's hand through the transit and pre-shape in place at the
+            pre-grasp instead (docs/architecture.md "Where the hand pre-shapes"). Off by default: measured
+            2026-12-25 (seed 0), it lets the ranking's balanced picks through and they hold less often than the
+            power ones the fall-back took: ``bench single`` 62% against 65% (coil of wire 20% against 60%),
+            ``bench orthogonal`` 59% / 58% against 64% / 60% (the phone 0 of 10 against 10 of 10) -- the
+            selection model over-rates the balanced spread on low objects (docs/results.md).
         resolution: motion-check step: the bound on any robot point's travel between two checked states [m]
             (the weighted-L1 joint metric, see ``checker``; 2 cm keeps the WAM's palm steps under 1 cm).
         pregrasp_distance: pre-grasp palm distance back along out from the grasp [m].
@@ -61,6 +69,7 @@ class PlanningConfig:
     roadmap_size: int = 400
     roadmap_neighbours: int = 10
     prm_fallback_rrtconnect: bool = True
+    preshape_at_pregrasp: bool = False
     resolution: float = 0.02
     pregrasp_distance: float = 0.10
     approach_step: float = 0.01

@@ -18,7 +18,9 @@ time budget:
    opening: the fingers stop on the object) against the scene without the target, which moves with the hand;
    hand backed off as in the contact zone (the fingers may rest on the table at the grasp);
 3. transit: start -> pre-grasp with the hand fixed at the candidate's opening (after an in-place pre-shape of
-   the hand if the start's differs): the kept lazy roadmap (``planner="prm"``, RRTConnect when it has no path
+   the hand if the start's differs), or, when the hand cannot take the preshape at the start (at the WAM's
+   home a balanced spread strikes the upper arm) and ``preshape_at_pregrasp``, with the start's hand and an
+   in-place pre-shape at the pre-grasp: the kept lazy roadmap (``planner="prm"``, RRTConnect when it has no path
    and ``prm_fallback_rrtconnect``) or RRTConnect, then random shortcutting;
 4. close: the hand from the candidate's opening to closed (1.0) at the grasp; not collision-checked (the
    fingers close until they meet the object, the TorqueSwitch stops them).
@@ -291,16 +293,25 @@ class GraspPlanner:
         # 3. transit
         if time.monotonic() >= deadline:
             raise _Failure("timeout", "the candidate's time was spent before the transit")
-        transit_start = [q0]
+        transit_start, transit_hand, transit_end = [q0], q_hand, []
         if not np.allclose(q0[n_arm:], q_hand, atol=1e-9):
             shaped = np.concatenate((q0[:n_arm], q_hand))
             (shaped_ok,), (moved_ok,) = ck.check(shaped[None, :], [(q0, shaped)], cfg.resolution, full.arm, full.hand,
                                                  full.standoff, full.palm)
-            if not (shaped_ok and moved_ok):
+            if shaped_ok and moved_ok:
+                transit_start.append(shaped)
+            elif not cfg.preshape_at_pregrasp:
                 raise _Failure("preshape_collision", "the hand cannot take the candidate's opening at the start")
-            transit_start.append(shaped)
-        path, planner = self._transit(scene, q0[:n_arm], chain[0], q_hand, deadline, rng, request)
-        transit = np.vstack(transit_start + [np.concatenate((q, q_hand)) for q in path[1:]])
+            else:  # the hand keeps its start shape through the transit and takes the preshape at the pre-grasp
+                pre_start, pre_shaped = np.concatenate((chain[0], q0[n_arm:])), nodes[0]
+                (start_ok,), (moved_ok,) = ck.check(pre_start[None, :], [(pre_start, pre_shaped)], cfg.resolution,
+                                                    full.arm, full.hand, full.standoff, full.palm)
+                if not (start_ok and moved_ok):
+                    raise _Failure("preshape_collision", "the hand can take the candidate's opening neither at the "
+                                   "start nor at the pre-grasp")
+                transit_hand, transit_end = q0[n_arm:], [pre_shaped]
+        path, planner = self._transit(scene, q0[:n_arm], chain[0], transit_hand, deadline, rng, request)
+        transit = np.vstack(transit_start + [np.concatenate((q, transit_hand)) for q in path[1:]] + transit_end)
 
         # 4. close, then time: segments meet at a shared sample, which starts the later segment
         close = np.vstack((nodes[-1], np.concatenate((nodes[-1, :n_arm], q_closed))))
