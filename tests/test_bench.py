@@ -270,6 +270,36 @@ def test_ceiling_nudged_trials_reproduce_without_a_nudge_and_the_oracle_picks_th
                                      params=(("probe", 2),))["overall"]
 
 
+def test_the_bench_takes_a_deployments_service_config(tmp_path: Path) -> None:
+    """``--config FILE`` as ``serve`` reads it: the services section configures the bench's services (a search
+    with the one standoff gap 1.5 cm shows in every chosen candidate's standoff; recorded in the JSON's
+    options); a bad file or a suite without services is refused with exit code 2 before any trial."""
+    import subprocess
+    import sys
+
+    from stairgrasp.clients.simloop import stair2_robot
+
+    cfg = tmp_path / "node.json"
+    cfg.write_text(json.dumps({"services": {"search": {"standoff_gaps": [0.015]},
+                                            "planning": {"preshape_at_pregrasp": True}}}))
+    out = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", "single", "--trials", "2",
+                          "--pad-friction", "0", "--config", str(cfg), "--json", str(tmp_path / "s.json"),
+                          "--out", str(tmp_path / "s")], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    result = json.loads((tmp_path / "s.json").read_text())
+    assert result["options"]["config"] == str(cfg)
+    front = stair2_robot().model.hand_front_extent()  # the knuckles' reach in front of the palm site
+    chosen = [r["chosen"] for r in result["records"]]
+    assert len(chosen) == 2 and all(abs(c["standoff"] - front - 0.015) < 1e-6 for c in chosen)  # the one gap
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"services": {"planning": {"preshape_at_pregrasp": "yes"}}}))
+    for args, message in ((["single", "--config", str(bad)], "preshape_at_pregrasp"),
+                          (["search", "--config", str(cfg)], "--config configures the services")):
+        r = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "bench", *args], capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 2 and message in r.stderr, r.stderr
+
+
 def test_ceiling_from_the_command_line(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -38,7 +38,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
                                 search_mode=mode, kind="ablation", sample=SAMPLE,
                                 tags=(("mode", mode), ("class", scene.objects[0].name), ("scene", str(i)))))
     records = run_trials(trials, options.jobs, options.robot, options.selection_model,
-                         rehearse=options.rehearse, label="ablation")
+                         rehearse=options.rehearse, label="ablation", config=options.config)
     per_mode = group_rates(records, "mode")
     rows = ["| mode | scenes | mean candidates | good among sampled | scenes with no good sampled | lifted | held | "
             "seed 000: candidates | seed 000: good | seed 000: success |", "|---|---|---|---|---|---|---|---|---|---|"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import SUITES, BenchOptions, SuiteOption, run_suite, suite_options
+from .common import CONFIGURED_SUITES, SUITES, BenchOptions, SuiteOption, run_suite, suite_options
 
 __all__ = ["add_parser", "cmd_bench"]
 
@@ -34,7 +34,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     options = BenchOptions(suite=args.suite, robot=args.robot, objects=args.objects, trials=args.trials,
                            seed=args.seed, strategy=args.strategy, json=args.json, jobs=args.jobs,
                            out_dir=args.out, selection_model=args.selection_model, rehearse=args.rehearse,
-                           params=tuple(params))
+                           config=args.config, params=tuple(params))
     result = run_suite(options)
     print(result.get("markdown", ""))
     return 0
@@ -56,6 +56,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="directory for the markdown table and the plot")
     p.add_argument("--selection-model", metavar="FILE",
                    help="score with this selection model file instead of the shipped one")
+    p.add_argument("--config", metavar="FILE",
+                   help="a serve --config file: its services section configures the bench's services as it would "
+                        "a deployment's (suites that send requests: " + ", ".join(sorted(CONFIGURED_SUITES)) + ")")
     p.add_argument("--rehearse", type=int, default=0, metavar="K",
                    help="each request rehearses its best K candidates on the adapter's copy of the perceived "
                         "object before planning (the request's rehearse field; 0 = none, the server default)")

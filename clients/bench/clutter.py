@@ -43,7 +43,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
         trials.append(Trial(n + k, scene_from_dict(doc), ws, rs, strategy=options.strategy, kind="declutter",
                             tags=(("layout", layout), ("classes", ",".join(classes)), ("part", "declutter"))))
     records = run_trials(trials, options.jobs, options.robot, options.selection_model,
-                         rehearse=options.rehearse, label="clutter")
+                         rehearse=options.rehearse, label="clutter", config=options.config)
     clutter = [r for r in records if r["tags"]["part"] == "clutter"]
     declutter = [r for r in records if r["tags"]["part"] == "declutter"]
 

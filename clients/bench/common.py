@@ -67,6 +67,9 @@ def suite_options(suite: str) -> tuple[SuiteOption, ...]:
     return tuple(getattr(importlib.import_module(SUITES[suite]), "OPTIONS", ()))
 
 
+CONFIGURED_SUITES = frozenset({"single", "clutter", "ablation", "strategies", "orthogonal"})  # run_trials' suites
+
+
 @dataclass(frozen=True)
 class BenchOptions:
     suite: str
@@ -80,6 +83,7 @@ class BenchOptions:
     out_dir: str | None = None  # markdown + PNG go here (default: bench-results/<suite>)
     selection_model: str | None = None  # a selection model file instead of the shipped one
     rehearse: int = 0  # the requests' ``rehearse`` (candidates tried on the perceived copy first)
+    config: str | None = None  # a ``serve --config`` file: its ``services`` section configures the bench's services
     params: tuple[tuple[str, Any], ...] = ()  # the suite's own options (name, value); ``run_suite`` fills defaults
 
     def param(self, name: str) -> Any:
@@ -133,6 +137,13 @@ def run_suite(options: BenchOptions) -> dict:
         if o.choices is not None and value not in o.choices:
             raise ValueError(f"{o.flag} {value!r}; allowed: {', '.join(map(str, o.choices))}")
     options = replace(options, params=tuple((n, given.get(n, o.default)) for n, o in declared.items()))
+    if options.config is not None:
+        from stairgrasp.clients.wiring import load_service_configs
+
+        if options.suite not in CONFIGURED_SUITES:
+            raise ValueError(f"--config configures the services of the suites that send requests through them "
+                             f"({', '.join(sorted(CONFIGURED_SUITES))}), not {options.suite!r}")
+        load_service_configs(options.config)  # checked here, before any worker starts (ConfigError: exit 2)
     module = importlib.import_module(SUITES[options.suite])
     result = module.run(options)
     result.setdefault("suite", options.suite)

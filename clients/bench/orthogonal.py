@@ -66,7 +66,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
             trials.append(Trial(t * len(PLANNERS) + k, scene, ws, rs, strategy=planner,
                                 tags=(("planner", planner), ("object", cls.name), ("orientation", str(o)))))
     records = run_trials(trials, options.jobs, options.robot, options.selection_model,
-                         rehearse=options.rehearse, label="orthogonal", trial=SEED_TEST, second_trial=OUR_TEST)
+                         rehearse=options.rehearse, label="orthogonal", trial=SEED_TEST, second_trial=OUR_TEST,
+                         config=options.config)
     by_planner = {pl: [r for r in records if r["strategy"] == pl] for pl in PLANNERS}
     per_planner = group_rates(records, "planner")
     per_object = {pl: group_rates(by_planner[pl], "object") for pl in PLANNERS}

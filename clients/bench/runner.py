@@ -36,7 +36,7 @@ import sys
 import time
 import traceback
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -97,7 +97,7 @@ class BenchWorker:
     """Every service and the simulated robot on one embedded session (a context manager)."""
 
     def __init__(self, robot: str = "stair2", selection_model: str | None = None, rehearse: int = 0,
-                 trial: Any = None, second_trial: Any = None) -> None:
+                 trial: Any = None, second_trial: Any = None, config: str | None = None) -> None:
         from stairgrasp.adapters.stair2.trials import TrialConfig
 
         if robot != "stair2":
@@ -111,6 +111,7 @@ class BenchWorker:
         self.trial = trial  # how the adapter judges an executed grasp (None: its default)
         self.second_trial = second_trial  # a second test of the executed plan, in a second world (None: none)
         self.second: Any = None
+        self.config = config  # a ``serve --config`` file whose ``services`` section configures the services
         self._stack = ExitStack()
 
     def __enter__(self) -> "BenchWorker":
@@ -122,11 +123,15 @@ class BenchWorker:
         from stairgrasp.adapters.stair2.service import SimAdapter, SimAdapterConfig
         from stairgrasp.services.selection.service import SelectionServiceConfig
 
+        from stairgrasp.clients.wiring import load_service_configs
+
         config = NodeConfig(mode="embedded", workers=2)
-        configs: dict[str, Any] = {} if self.selection_model is None else {
-            "selection": SelectionServiceConfig(model=Path(self.selection_model))}
+        configs: dict[str, Any] = load_service_configs(self.config)  # the file's, then the bench's own on top
+        if self.selection_model is not None:
+            configs["selection"] = replace(configs.get("selection", SelectionServiceConfig()),
+                                           model=Path(self.selection_model))
         if self.trial is not None:
-            configs["adapter"] = SimAdapterConfig(trial=self.trial)
+            configs["adapter"] = replace(configs.get("adapter", SimAdapterConfig()), trial=self.trial)
         try:
             if self.second_trial is not None:
                 self.second = SimAdapter(trial=self.second_trial)
@@ -174,6 +179,9 @@ class BenchWorker:
                    stage_ms=dict(result.stage_ms))
         if result.chosen is not None and result.chosen.score is not None:
             rec["p_good"] = float(result.chosen.score)
+        if result.chosen is not None:  # what was executed: the hand configuration and the palm's standoff
+            rec["chosen"] = {"spread": result.chosen.spread, "opening": float(result.chosen.opening),
+                             "standoff": float(result.chosen.standoff)}
         if result.funnel.stages:
             rec["candidates"] = int(result.funnel.stages[-1].count_out)
         if self.rehearse:
@@ -329,10 +337,10 @@ class Progress:
 
 
 def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, outbox: Any,
-                 rehearse: int = 0, trial: Any = None, second_trial: Any = None) -> None:
+                 rehearse: int = 0, trial: Any = None, second_trial: Any = None, config: str | None = None) -> None:
     logging.basicConfig(level=logging.WARNING)
     try:
-        with BenchWorker(robot, selection_model, rehearse, trial, second_trial) as worker:
+        with BenchWorker(robot, selection_model, rehearse, trial, second_trial, config) as worker:
             for t in trials:
                 outbox.put(("ok", worker.run(t)))
     except BaseException:
@@ -341,11 +349,13 @@ def _worker_main(trials: list[Trial], robot: str, selection_model: str | None, o
 
 def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", selection_model: str | None = None,
                label: str = "bench", progress: bool = True, rehearse: int = 0, trial: Any = None,
-               second_trial: Any = None) -> list[dict[str, Any]]:
+               second_trial: Any = None, config: str | None = None) -> list[dict[str, Any]]:
     """Run trials on ``jobs`` workers (spawned processes; in this process when ``jobs == 1``); the records in
     trial-index order. ``rehearse``: every request's ``rehearse`` field. ``trial``: the ``TrialConfig`` that
     judges the executed grasps and the fast trials (None: the default test); ``second_trial``: a second test of
-    each executed plan in a second world (the records' ``second``; module docstring)."""
+    each executed plan in a second world (the records' ``second``; module docstring). ``config``: a ``serve
+    --config`` file whose ``services`` section configures every worker's services (``selection_model`` and
+    ``trial`` override its selection model and adapter trial)."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     indices = [t.index for t in trials]
@@ -354,7 +364,7 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     bar = Progress(label, len(trials)) if progress else None
     records: list[dict[str, Any]] = []
     if jobs == 1 or len(trials) <= 1:
-        with BenchWorker(robot, selection_model, rehearse, trial, second_trial) as worker:
+        with BenchWorker(robot, selection_model, rehearse, trial, second_trial, config) as worker:
             for t in trials:
                 records.append(worker.run(t))
                 if bar:
@@ -364,7 +374,7 @@ def run_trials(trials: list[Trial], jobs: int = 1, robot: str = "stair2", select
     inbox = ctx.Queue()
     shards = [[t for k, t in enumerate(trials) if k % jobs == w] for w in range(min(jobs, len(trials)))]
     procs = [ctx.Process(target=_worker_main, args=(s, robot, selection_model, inbox, rehearse, trial,
-                                                    second_trial), daemon=True) for s in shards]
+                                                    second_trial, config), daemon=True) for s in shards]
     for pr in procs:
         pr.start()
     try:

@@ -88,7 +88,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
     second = [dataclasses.replace(t, index=n + t.index, scene=dataclasses.replace(t.scene, pad_friction=pad))
               for t in trials] if pad > 0.0 else []
     both = run_trials(trials + second, options.jobs, options.robot, options.selection_model,
-                      rehearse=options.rehearse, label="single")
+                      rehearse=options.rehearse, label="single", config=options.config)
     records, records_pad = both[:n], both[n:]
     per_class = group_rates(records, "class")
     per_size = group_rates(records, "size")

@@ -33,7 +33,7 @@ def run(options: BenchOptions) -> dict[str, Any]:
             trials.append(Trial(i * len(STRATEGIES) + k, scene, ws, rs, strategy=strategy,
                                 tags=(("strategy", strategy), ("class", cls.name), ("size", cls.size))))
     records = run_trials(trials, options.jobs, options.robot, options.selection_model,
-                         rehearse=options.rehearse, label="strategies")
+                         rehearse=options.rehearse, label="strategies", config=options.config)
     per_strategy = group_rates(records, "strategy")
     classes = list(dict.fromkeys(r["tags"]["class"] for r in records))
     matrix = {s: {c: group_rates([r for r in records if r["strategy"] == s and r["tags"]["class"] == c], "class")
