@@ -34,7 +34,7 @@ __all__ = ["PROTOCOL", "VERSION", "MAGIC", "MAX_MESSAGE_BYTES", "KINDS", "Envelo
            "encode", "decode", "new_request_id", "error_from_validation"]
 
 PROTOCOL = "stairgrasp"
-VERSION = "1.1"  # 1.1: the envelope's ``record``
+VERSION = "1.2"  # 1.1: the envelope's ``record``; 1.2: ``PlanRequest.plane``
 MAJOR = 1
 MAGIC = b"SGW1"
 _PREFIX = struct.Struct("<4sII")

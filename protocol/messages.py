@@ -658,6 +658,7 @@ class PlanRequest(WireModel):
     cloud: PointCloud
     labels: Annotated[np.ndarray, ArraySpec(("int32",), (None,), MAX_POINTS)] | None = None
     target_segment: int | None = None
+    plane: Plane | None = None  # the support plane: the fingertips may rest on it near the grasp (None: no support)
     start: RobotState
     candidates: Candidates
     order: Annotated[np.ndarray, ArraySpec(("int32",), (None,), MAX_CANDIDATES)]  # best first

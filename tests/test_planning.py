@@ -608,3 +608,61 @@ def test_compiled_full_pose_ik_matches_the_pinocchio_iteration(model, monkeypatc
             solved += 1
             np.testing.assert_allclose(got, ref, atol=1e-9)
     assert 0 < solved < len(cases)  # both outcomes occur
+
+
+def test_the_fingertips_rest_on_the_support_near_the_grasp_only_with_the_plane() -> None:
+    """Seed 002's landing preshape over a low box (search's ``fingertips_land``) puts the distal links below the
+    table's noisy points at the close pose. With the request's plane the planner checks them near the grasp
+    (the approach's contact zone, the lift) against the scene without the target and the plane's points
+    (``PlanningScene.on_support``) and plans it; without it (or with ``fingertips_on_support`` off) it refuses it
+    where the fingertips meet the table, as before. The distal links are the BarrettHand's outer links."""
+    from test_search import box_surface, _palm_over
+
+    from stairgrasp.services.robot_model import obstacle_from_points
+    from stairgrasp.services.search import SearchConfig
+    from stairgrasp.services.search.pose import configure_poses
+    from stairgrasp.services.search.support import fingertip_support
+
+    from stairgrasp.adapters.stair2.robot import STAIR2
+
+    model = RobotModel.from_mjcf(STAIR2.mjcf_path, STAIR2.hand, STAIR2.arm_joints, STAIR2.ready_q)  # search's
+    rng = np.random.default_rng(29)
+    table_z, centre, size = 0.75, np.array([0.6, 0.0, 0.77]), np.array([0.055, 0.15, 0.04])
+    top = np.c_[rng.uniform(0.4, 0.8, 40000), rng.uniform(-0.3, 0.3, 40000), table_z + rng.normal(0.0, 0.003, 40000)]
+    top = top[~np.all(np.abs(top[:, :2] - centre[:2]) < size[:2] / 2, axis=1)]
+    box = box_surface(rng, centre, size)
+    other = box_surface(rng, np.array([0.6, 0.25, 0.80]), np.array([0.05, 0.05, 0.10]))  # another object
+    cloud = np.vstack((top, box, other))
+    labels = np.r_[np.full(len(top), -1), np.where(box[:, 2] - table_z > 0.01, 0, -1), np.full(len(other), 2)]
+    support = fingertip_support(cloud, labels, np.array([0.0, 0.0, 1.0]), table_z, 0.015, 0.002)
+    _, T = _palm_over(model, centre + [0.0, 0.0, 0.02])
+    found = configure_poses(T[None], obstacle_from_points(cloud), model, SearchConfig(),
+                            object_points=cloud[labels == 0], support=support).candidates
+    ck = CollisionChecker(model)
+    names = [model.collision_model.geometryObjects[int(g)].name for g in ck.hand_ids[ck.tip_mask]]
+    assert sorted(names) == ["f1_outer_geom", "f2_outer_geom", "f3_outer_geom"]
+    plane = (np.array([0.0, 0.0, 1.0]), table_z)
+    with_plane = PlanningScene.from_points(cloud, labels, 0, plane=plane)
+    without = PlanningScene.from_points(cloud, labels, 0)
+    kept = (labels != 0) & ~((labels == -1) & (cloud[:, 2] - table_z <= 0.015))  # neither the box nor the plane
+    assert without.on_support is None and kept.sum() >= len(other)
+    np.testing.assert_array_equal(with_plane.on_support.points, cloud[kept])
+    start = np.concatenate((np.clip(ROBOT.home_q, -np.inf, 3.0), ROBOT.hand.joint_values("power", 0.0)))
+    planner = new_planner(model)
+    landed = [c for c in found if c.spread == "power"]
+    assert landed, [(c.spread, c.opening) for c in found]
+    outcomes = []
+    for c in landed:
+        try:
+            planner.plan(with_plane, start, [c])
+            planned = True
+        except NoPathError:
+            planned = False
+        try:
+            planner.plan(without, start, [c])
+            refused = None
+        except NoPathError as e:
+            refused = e.attempts[0].reason
+        outcomes.append((planned, refused))
+    assert any(planned and refused in ("approach_collision", "pregrasp_collision", "lift_collision")
+               for planned, refused in outcomes), outcomes

@@ -895,3 +895,48 @@ def test_a_scene_without_a_plane_is_searched_as_before(wam, wam_low_box) -> None
     assert len(with_plane.candidates) > len(today.candidates)
     with pytest.raises(SearchError):
         SearchConfig(support_tolerance=-0.001)
+
+
+def test_seed002_landing_preshape_puts_the_fingertips_on_the_table_beside_the_low_box(wam, wam_low_box) -> None:
+    """Seed 002's planners over a low box (``SearchConfig.fingertips_land``, with the scene's support): at a palm
+    pose over the box low enough that the fingers come down on the table, the preshape is the most closed
+    opening whose fingertips lie outside the box's sides; its distal links reach below the plane, no deeper
+    than ``landing_depth``, the rest of the hand clear of the whole scene. Without a support (or with the option
+    off) the poses get today's preshapes, none of whose fingertips reach below the plane."""
+    from stairgrasp.services.search.openings import HandTable
+    from stairgrasp.services.search.pose import configure_poses
+
+    cloud, labels, table_z, centre = wam_low_box
+    obstacle = obstacle_from_points(cloud)
+    support = fingertip_support(cloud, labels, np.array([0.0, 0.0, 1.0]), table_z, 0.015, 0.002)
+    box = cloud[labels == 0]
+    _, T = _palm_over(wam, centre + [0.0, 0.0, 0.02])  # the seed's palm at the box's top, closing along x
+    table = HandTable(wam, wam.hand.spread_names, wam.hand.opening_steps)
+    config = SearchConfig()
+
+    def lowest(c) -> float:
+        return _lowest_fingertip(wam, table, np.asarray(c.T_world_palm), c.spread, c.opening)
+
+    landed = configure_poses(T[None], obstacle, wam, config, object_points=box, support=support).candidates
+    today = configure_poses(T[None], obstacle, wam, config, object_points=box).candidates
+    off = configure_poses(T[None], obstacle, wam, SearchConfig(fingertips_land=False), object_points=box,
+                          support=support).candidates
+    assert candidate_keys(off) == candidate_keys(today) and today
+    assert all(lowest(c) >= table_z - 1e-9 for c in today)
+    down = [c for c in landed if lowest(c) < table_z]
+    assert down, "no landing preshape"
+    half = 0.055 / 2
+    for c in down:
+        assert table_z - config.landing_depth - 1e-9 <= lowest(c)
+        entry = table.entries[(c.spread, c.opening)][1]
+        for j in table.distal:  # each fingertip's far end beyond the box's side across the closing axis
+            g = wam.collision_model.geometryObjects[wam.hand_geom_ids[j]].geometry
+            ends = entry[j][:3, 3] + np.outer([1.0, -1.0], entry[j][:3, 2] * g.halfLength)
+            tip = ends[int(np.argmax(ends[:, 2]))]
+            assert abs(tip[0]) >= half - 1e-9
+        placements = entry
+        assert not any(wam.hand_geom_hits(np.asarray(c.T_world_palm), placements[j], j, obstacle,
+                                          config.contact_margin)
+                       for j in range(len(wam.hand_geom_ids)) if j not in table.distal)
+    with pytest.raises(SearchError):
+        SearchConfig(landing_depth=-0.01)

@@ -264,7 +264,7 @@ class Pipeline:
         if start is None:
             start = self._home_state(robot, candidates)
         plan_budget = max(self.config.min_stage_s, left - self.config.plan_reserve_s)
-        plan_req = p.PlanRequest(robot=robot, cloud=scene.cloud, labels=scene.labels,
+        plan_req = p.PlanRequest(robot=robot, cloud=scene.cloud, labels=scene.labels, plane=scene.plane,
                                  target_segment=_target_segment(scene, candidates, order), start=start,
                                  candidates=candidates, order=order.astype(np.int32), planner=request.planner,
                                  time_budget_s=min(600.0, plan_budget), seed=request.seed)

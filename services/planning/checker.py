@@ -47,6 +47,7 @@ from stairgrasp.services.planning.kinematics import GeomPlacer
 from stairgrasp.services.planning.occupancy import CLEAR_MARGIN, Occupancy
 from stairgrasp.services.planning.scene import SceneObstacle
 from stairgrasp.services.robot_model import RobotModel
+from stairgrasp.services.robot_model.aperture import fingertip_geoms
 from stairgrasp.services.robot_model.distance_field import SphereTable
 
 __all__ = ["CollisionChecker", "bisection_order"]
@@ -126,6 +127,9 @@ class CollisionChecker:
         moved_by = model.hand_geom_joints()
         self.palm_mask = np.array([not moved_by[int(g)] for g in self.hand_ids])  # hand geoms no hand joint moves
         self.palm_ids = tuple(int(g) for g in self.hand_ids[self.palm_mask])
+        self.tip_mask = np.zeros(len(self.hand_ids), dtype=bool)  # the distal finger links (``tips_scene``)
+        self.tip_mask[fingertip_geoms(model)] = True
+        self.tip_mask &= ~self.palm_mask
         self.finger_ids = tuple(int(g) for g in self.hand_ids[~self.palm_mask])
         fixed = set(self.fixed_ids)
         pairs = [(a, b) for a, b in model.self_collision_pairs if not (a in fixed and b in fixed)]
@@ -318,7 +322,8 @@ class CollisionChecker:
 
     # ---------------------------------------------------------------------------------------- checking
     def _check(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle, standoff: float,
-               stop: bool, palm_scene: SceneObstacle | None, group: np.ndarray | None = None) -> np.ndarray:
+               stop: bool, palm_scene: SceneObstacle | None, group: np.ndarray | None = None,
+               tips_scene: SceneObstacle | None = None) -> np.ndarray:
         """(S,) bool validity of states Q (S, n). With ``stop``, the states form motions (``group`` (S,) int:
         the motion of each state; None: one motion) and a motion's states are all False from its first
         colliding state on (the rest of it is not checked)."""
@@ -342,13 +347,16 @@ class CollisionChecker:
         shift = standoff * out if standoff else np.zeros((S, 3))  # the hand's back-off (S, 3) [m]
         none = np.zeros((S, 3))
         palm_scene = palm_scene or hand_scene
+        tips_scene = tips_scene or hand_scene
+        inner = ~self.palm_mask & ~self.tip_mask
         pend_arm = self._pending(R, t, none, self.arm_ids, arm_scene)
-        if palm_scene is hand_scene:
+        if palm_scene is hand_scene and tips_scene is hand_scene:
             pend_hand = self._pending(R, t, shift, self.hand_ids, hand_scene)
         else:
             pend_hand = np.zeros((S, len(self.hand_ids)), dtype=bool)
-            for mask, scene in ((~self.palm_mask, hand_scene), (self.palm_mask, palm_scene)):
-                pend_hand[:, mask] = self._pending(R, t, shift, self.hand_ids[mask], scene)
+            for mask, scene in ((inner, hand_scene), (self.tip_mask, tips_scene), (self.palm_mask, palm_scene)):
+                if mask.any():
+                    pend_hand[:, mask] = self._pending(R, t, shift, self.hand_ids[mask], scene)
         pend_self = self._self_pending(R, t)
         # coal on what is left, in state order
         s_arm, k_arm = np.nonzero(pend_arm)
@@ -364,7 +372,10 @@ class CollisionChecker:
         arm_parts = (arm_scene.obstacle.collisionGeometry(), arm_scene.obstacle.getTransform()) \
             if len(s_arm) else None
         hand_parts = (hand_scene.obstacle.collisionGeometry(), hand_scene.obstacle.getTransform()) \
-            if pend_hand[:, ~self.palm_mask].any() else None
+            if pend_hand[:, inner].any() or (tips_scene is hand_scene and pend_hand[:, self.tip_mask].any()) \
+            else None
+        tips_parts = (tips_scene.obstacle.collisionGeometry(), tips_scene.obstacle.getTransform()) \
+            if pend_hand[:, self.tip_mask].any() else None
         palm_parts = (palm_scene.obstacle.collisionGeometry(), palm_scene.obstacle.getTransform()) \
             if pend_hand[:, self.palm_mask].any() else None
         dead = np.zeros(int(group.max()) + 1, dtype=bool)
@@ -376,7 +387,8 @@ class CollisionChecker:
                 hit = self._collides(g, R[s, g], t[s, g], *arm_parts)
             elif kd == 1:
                 g = int(self.hand_ids[k])
-                hit = self._collides(g, R[s, g], t[s, g] - shift[s], *(palm_parts if self.palm_mask[k] else hand_parts))
+                parts = palm_parts if self.palm_mask[k] else tips_parts if self.tip_mask[k] else hand_parts
+                hit = self._collides(g, R[s, g], t[s, g] - shift[s], *parts)
             else:
                 a, b = int(self._pair_a[k]), int(self._pair_b[k])
                 hit = self._collides(a, R[s, a], t[s, a], self._geoms[b], coal.Transform3s(R[s, b], t[s, b]))
@@ -392,20 +404,22 @@ class CollisionChecker:
 
     def _first_invalid(self, Q: np.ndarray, arm_scene: SceneObstacle, hand_scene: SceneObstacle,
                        standoff: float, stop: bool, palm_scene: SceneObstacle | None = None,
-                       group: np.ndarray | None = None) -> np.ndarray:
+                       group: np.ndarray | None = None, tips_scene: SceneObstacle | None = None) -> np.ndarray:
         """``_check``; with ``stop``, the first ``_FIRST_CHUNK`` states on their own first, so that a motion
         that collides there costs no more."""
         Q = np.atleast_2d(np.asarray(Q, dtype=np.float64))
         if not stop or len(Q) <= 2 * _FIRST_CHUNK:
-            return self._check(Q, arm_scene, hand_scene, standoff, stop, palm_scene, group)
+            return self._check(Q, arm_scene, hand_scene, standoff, stop, palm_scene, group, tips_scene)
         group = np.zeros(len(Q), dtype=np.int64) if group is None else np.asarray(group, dtype=np.int64)
-        head = self._check(Q[:_FIRST_CHUNK], arm_scene, hand_scene, standoff, stop, palm_scene, group[:_FIRST_CHUNK])
+        head = self._check(Q[:_FIRST_CHUNK], arm_scene, hand_scene, standoff, stop, palm_scene, group[:_FIRST_CHUNK],
+                           tips_scene)
         dead = np.zeros(int(group.max()) + 1, dtype=bool)
         dead[group[:_FIRST_CHUNK][~head]] = True
         valid = ~dead[group]
         rest = np.flatnonzero(valid[_FIRST_CHUNK:]) + _FIRST_CHUNK
         if rest.size:
-            valid[rest] = self._check(Q[rest], arm_scene, hand_scene, standoff, stop, palm_scene, group[rest])
+            valid[rest] = self._check(Q[rest], arm_scene, hand_scene, standoff, stop, palm_scene, group[rest],
+                                      tips_scene)
             dead[group[rest][~valid[rest]]] = True
         return valid & ~dead[group]
 
@@ -444,10 +458,12 @@ class CollisionChecker:
 
     def check(self, states: np.ndarray, motions: Sequence[tuple[np.ndarray, np.ndarray]], resolution: float,
               arm_scene: SceneObstacle, hand_scene: SceneObstacle | None = None, standoff: float = 0.0,
-              palm_scene: SceneObstacle | None = None) -> tuple[np.ndarray, np.ndarray]:
+              palm_scene: SceneObstacle | None = None,
+              tips_scene: SceneObstacle | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``valid`` of states (S, n) and ``motion_valid`` of motions [(a, b)] (M), in one batch: (S,) and (M,)
         bool. The states first, then the motions' inner states coarse-to-fine across all of them (every
-        motion's middle first); each state and each motion stops at its first collision."""
+        motion's middle first); each state and each motion stops at its first collision. ``tips_scene``: what
+        the distal finger links are checked against (default ``hand_scene``)."""
         hand_scene = hand_scene or arm_scene
         states = np.atleast_2d(np.asarray(states, dtype=np.float64))
         S = states.shape[0] if states.size else 0
@@ -463,6 +479,6 @@ class CollisionChecker:
             return ok[:S], ok[S:]
         order = np.argsort(np.concatenate(level), kind="stable")
         Q, g = np.vstack(parts)[order], np.concatenate(group)[order]
-        valid = self._first_invalid(Q, arm_scene, hand_scene, standoff, True, palm_scene, g)
+        valid = self._first_invalid(Q, arm_scene, hand_scene, standoff, True, palm_scene, g, tips_scene)
         ok[np.unique(g[~valid])] = False
         return ok[:S], ok[S:]

@@ -32,6 +32,14 @@ class PlanningConfig:
         roadmap_size: roadmap vertices (uniform samples in the joint limits).
         roadmap_neighbours: k of the k-nearest-neighbour roadmap graph.
         prm_fallback_rrtconnect: when the roadmap has no valid path, try RRTConnect in the candidate's time left.
+        fingertips_on_support: with the request's support plane (``PlanRequest.plane``), the distal finger links
+            are checked in the approach's contact zone and the lift against the scene without the target and
+            without the plane's points (``PlanningScene.on_support``): near the grasp the fingertips may rest on
+            the table, as search's landing preshapes of seed 002's planners put them (``SearchConfig.
+            fingertips_land``; without it the planner refused every one of them at the approach). How deep they
+            go is search's to bound, at the close pose, where the approach ends and the lift starts.
+        support_band: the plane's points are those labelled -1 (support or none) at most this far above it [m]
+            (search's ``support_band``).
         preshape_at_pregrasp: when the hand cannot take the candidate's preshape at the start (at the WAM's home
             the balanced spread's finger 1 strikes the upper arm, so every balanced candidate fails there with
             ``preshape_collision``), keep the start's hand through the transit and pre-shape in place at the
@@ -70,6 +78,8 @@ class PlanningConfig:
     roadmap_neighbours: int = 10
     prm_fallback_rrtconnect: bool = True
     preshape_at_pregrasp: bool = False
+    fingertips_on_support: bool = True
+    support_band: float = 0.015
     resolution: float = 0.02
     pregrasp_distance: float = 0.10
     approach_step: float = 0.01
@@ -93,7 +103,8 @@ class PlanningConfig:
                                 "octree_resolution"), PlanningError)
         if self.hand_standoff is not None:
             require_non_negative(self, ("hand_standoff",), PlanningError)
-        require_non_negative(self, ("pregrasp_distance", "lift_height", "contact_margin", "shortcut_iterations"),
+        require_non_negative(self, ("pregrasp_distance", "lift_height", "contact_margin", "shortcut_iterations",
+                                    "support_band"),
                              PlanningError)
         require_at_least(self, ("roadmap_size",), 2, PlanningError)
         require_at_least(self, ("roadmap_neighbours",), 1, PlanningError)

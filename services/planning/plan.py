@@ -8,8 +8,10 @@ time budget:
    (``pregrasp_distance``), same palm orientation, fingers at the candidate's opening. The contact zone is the
    part of the approach where the fingers can reach the target: palm within the fingers' reach along out at
    the candidate's opening (``CollisionChecker.finger_reach``) plus ``contact_margin`` of the grasp. Outside
-   it everything is checked against the whole scene. Inside it the fingers are checked against the scene without the target's points (they are
-   meant to touch, and at the BarrettHand's 10 cm reach they already brush it at the pre-grasp), the palm
+   it everything is checked against the whole scene. Inside it the fingers are checked against the scene
+   without the target's points (they are meant to touch, and at the BarrettHand's 10 cm reach they already
+   brush it at the pre-grasp; with the request's support plane the distal links without the plane's points
+   either: the fingertips may rest on the table, ``PlanningConfig.fingertips_on_support``; so in the lift), the palm
    against the whole scene, both backed off ``hand_standoff`` along -out (by default search's contact margin,
    ``robot_model.candidate.CONTACT_MARGIN``, so the grasp itself passes), the arm against everything. The
    grasp node is the candidate's own q_arm: the close pose search checked, standoff included (the grasp
@@ -137,6 +139,7 @@ class _Zone:
     hand: SceneObstacle  # the fingers (and the palm unless ``palm`` is given)
     standoff: float
     palm: SceneObstacle | None = None
+    tips: SceneObstacle | None = None  # the distal finger links (default ``hand``)
 
 
 @dataclass
@@ -252,8 +255,8 @@ class GraspPlanner:
         q_hand = np.asarray(cand.q_hand, dtype=np.float64)
         q_closed = model.hand.joint_values(cand.spread, 1.0)
         full = _Zone(scene.full, scene.full, 0.0)
-        contact = _Zone(scene.full, scene.without_target, self.hand_standoff, scene.full)
-        lifted = _Zone(scene.without_target, scene.without_target, self.hand_standoff)
+        contact = _Zone(scene.full, scene.without_target, self.hand_standoff, scene.full, scene.on_support)
+        lifted = _Zone(scene.without_target, scene.without_target, self.hand_standoff, None, scene.on_support)
         out = np.asarray(cand.T_world_palm)[:3, 2]
 
         # 1. approach (solved from the grasp back to the pre-grasp, then reversed): the nodes and the merged
@@ -362,14 +365,14 @@ class GraspPlanner:
         ck, res = self.checker, self.config.resolution
         lines = [] if path is None else self._lines(path)
         ok, line_ok = ck.check(states, [(path[i], path[j]) for i, j in lines], res, zone.arm, zone.hand,
-                               zone.standoff, zone.palm)
+                               zone.standoff, zone.palm, zone.tips)
         if path is None:
             return ok, None
         pieces = [m for (i, j), good in zip(lines, line_ok) if not good and j > i + 1 for m in range(i + 1, j + 1)]
         piece_ok: dict[int, bool] = {}
         if pieces and ok.all():
             _, good = ck.check(states[:0], [(path[m - 1], path[m]) for m in pieces], res, zone.arm, zone.hand,
-                               zone.standoff, zone.palm)
+                               zone.standoff, zone.palm, zone.tips)
             piece_ok = dict(zip(pieces, good.tolist()))
         way = [path[0]]
         for (i, j), good in zip(lines, line_ok):

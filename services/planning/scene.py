@@ -82,7 +82,9 @@ class SceneObstacle:
 
 @dataclass(frozen=True)
 class PlanningScene:
-    """A scene: everything (``full``) and everything but the target segment (``without_target``).
+    """A scene: everything (``full``), everything but the target segment (``without_target``) and, with a
+    support plane, everything but the target and the plane's points (``on_support``: what the fingertips meet
+    near the grasp, where they may rest on the table, ``plan``).
 
     ``token`` identifies the scene for the roadmap's validity caches (a new scene, a new token).
     """
@@ -90,12 +92,16 @@ class PlanningScene:
     full: SceneObstacle
     without_target: SceneObstacle
     token: int = field(default_factory=lambda: next(_tokens))
+    on_support: SceneObstacle | None = None
 
     @classmethod
     def from_points(cls, points_world: np.ndarray, labels: np.ndarray | None = None,
-                    target_segment: int | None = None, resolution: float = 0.01) -> "PlanningScene":
+                    target_segment: int | None = None, resolution: float = 0.01,
+                    plane: tuple[np.ndarray, float] | None = None, band: float = 0.015) -> "PlanningScene":
         """From a world cloud (N, 3) [m] and per-point segment labels (N,); the points labelled
-        ``target_segment`` are the object to grasp."""
+        ``target_segment`` are the object to grasp. ``plane`` (unit normal (3,), offset [m]): the support plane;
+        its points are those labelled -1 (support or none) at most ``band`` [m] above it or anywhere below
+        (search's rule, ``search.support.fingertip_support``), left out of ``on_support``."""
         p = np.asarray(points_world, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
             raise PlanningError(f"points must be a finite (N, 3) array, got shape {p.shape}")
@@ -109,7 +115,14 @@ class PlanningScene:
             keep = np.asarray(labels) != target_segment
         full = SceneObstacle.from_points(p, resolution)
         rest = full if keep.all() else SceneObstacle.from_points(p[keep], resolution)
-        return cls(full, rest)
+        on_support = None
+        if plane is not None and labels is not None:
+            n = np.asarray(plane[0], dtype=np.float64)
+            if n.shape != (3,) or not np.all(np.isfinite(n)) or not np.linalg.norm(n) > 0:
+                raise PlanningError(f"the plane's normal must be a finite non-zero (3,), got {plane[0]}")
+            on_plane = (np.asarray(labels) == -1) & (p @ (n / np.linalg.norm(n)) - float(plane[1]) <= band)
+            on_support = SceneObstacle.from_points(p[keep & ~on_plane], resolution)
+        return cls(full, rest, on_support=on_support)
 
     @classmethod
     def from_obstacle(cls, obstacle: Obstacle) -> "PlanningScene":

@@ -66,8 +66,11 @@ class PlanningHandler:
             raise p.ProtocolError(p.ErrorCode.BAD_REQUEST, f"start state lacks joints {missing}", stage="plan")
         q0 = np.array([start[n] for n in names])
         labels = None if request.labels is None else np.asarray(request.labels)
+        plane = None
+        if request.plane is not None and self.config.fingertips_on_support:
+            plane = (np.asarray(request.plane.normal, np.float64), float(request.plane.offset))
         scene = PlanningScene.from_points(np.asarray(request.cloud.points, np.float64), labels,
-                                          request.target_segment)
+                                          request.target_segment, plane=plane, band=self.config.support_band)
         ranked = candidates_from_wire(c, model.n_arm, order)
         try:
             result = planner.plan(scene, q0, ranked, planner=request.planner, seed=request.seed, time_budget=budget)

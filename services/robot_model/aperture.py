@@ -34,7 +34,7 @@ import numpy as np
 from stairgrasp.services.robot_model.model import RobotModel
 from stairgrasp.services.robot_model.threads import split_rows
 
-__all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "fingertip_geoms",
+__all__ = ["PROFILE_STEP", "clearing_starts", "finger_bounds", "finger_profile", "fingertip_geoms", "local_points",
            "first_clearing", "first_clearing_profile", "object_extent", "object_profile", "profile_edges"]
 
 PROFILE_STEP = 0.005  # [m] the depth bins of the profile rule
@@ -50,7 +50,7 @@ def fingertip_geoms(model: RobotModel) -> list[int]:
     return [j for j, c in enumerate(count) if c == top and c > 0]
 
 
-def _local_points(geometry) -> tuple[np.ndarray, float]:
+def local_points(geometry) -> tuple[np.ndarray, float]:
     """A shape's core points (P, 3) in its own frame and the radius around them [m]: a capsule's two axis ends
     and radius, otherwise its local AABB's corners and 0."""
     half = getattr(geometry, "halfLength", None)
@@ -72,7 +72,7 @@ def finger_bounds(model: RobotModel, spread: str, opening: float) -> np.ndarray:
     place = model.hand_placements(model.hand.joint_values(spread, opening))
     bounds = np.full(2, np.inf)
     for j in fingers:
-        local, r = _local_points(geoms[j])
+        local, r = local_points(geoms[j])
         side = 0 if open_place[j, 0, 3] >= 0.0 else 1
         x = local @ place[j, 0, :3] + place[j, 0, 3]  # palm-frame x of the core points
         inner = float(np.min(x) if side == 0 else np.min(-x)) - r
@@ -184,7 +184,7 @@ def finger_profile(model: RobotModel, spread: str, opening: float, edges: np.nda
     place = model.hand_placements(model.hand.joint_values(spread, opening))
     profile = np.full((edges.size - 1, 2), np.inf)
     for j in fingertip_geoms(model):
-        local, r = _local_points(geoms[j])
+        local, r = local_points(geoms[j])
         side = 0 if open_place[j, 0, 3] >= 0.0 else 1
         sign = 1.0 if side == 0 else -1.0
         if r > 0.0:  # a capsule: its axis densely sampled

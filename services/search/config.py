@@ -92,6 +92,20 @@ class SearchConfig:
         support_band: the support plane's points are those labelled -1 (support or none) at most this far above
             the plane [m] (perception's 1 cm plane margin and the camera's noise) or below it; the plane test
             stands for them.
+        fingertips_land: seed 002's planners (``propose``; not the comparative search): at a palm pose over a
+            target low enough that the fingertips come down on the support, the preshape is the most closed
+            opening whose fingertips lie outside the target's sides across the closing axis (``pose.
+            _landing_start``), and its distal links are checked against the scene without the plane's points and
+            at most ``landing_depth`` below the plane: the fingers land on the table beside the object and slide
+            along it onto its lower edges as the hand closes, as the hand-placed wraps of seed 002's low objects
+            do (docs/architecture.md "Seed 002's planners"). The palm, knuckles, inner links and the arm keep the
+            whole scene. Needs a plane in the Scene.
+        landing_depth: how far below the support plane a landing preshape's distal links may reach at the close
+            pose [m]: the table stops them on the way down and they bend back (the wraps that hold when placed by
+            hand on seed 002's low objects put them 4-7 cm below it).
+        landing_band: the target's sides are taken of its points at most this far from the palm's axis along
+            the fingers' row [m] (about the hand's width), so that an arm of the object beside the hand does not
+            widen them.
     """
 
     mode: Mode = "full"
@@ -112,6 +126,9 @@ class SearchConfig:
     fingertips_on_support: bool = False
     support_tolerance: float = 0.002
     support_band: float = 0.015
+    fingertips_land: bool = True
+    landing_depth: float = 0.08
+    landing_band: float = 0.05
 
     def __post_init__(self) -> None:
         if self.mode not in ("naive", "roll", "full"):
@@ -125,7 +142,8 @@ class SearchConfig:
             if not lo <= hi:
                 raise SearchError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
         require_non_negative(self, ("grid_min_configs", "contact_margin", "aperture_clearance", "opening_relax",
-                                    "max_object_points", "support_tolerance", "support_band"), SearchError)
+                                    "max_object_points", "support_tolerance", "support_band", "landing_depth",
+                                    "landing_band"), SearchError)
         gaps = np.asarray(self.standoff_gaps, dtype=np.float64)
         if gaps.ndim != 1 or gaps.size == 0 or not np.all(np.isfinite(gaps)) or np.any(gaps < 0):
             raise SearchError(f"standoff_gaps must be one or more finite gaps >= 0 m, got {self.standoff_gaps}")

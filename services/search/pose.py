@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
@@ -22,9 +23,9 @@ from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from .config import SearchConfig
 from .directions import palm_matches
 from .openings import HandTable, smallest_opening
-from stairgrasp.services.robot_model.aperture import clearing_starts
+from stairgrasp.services.robot_model.aperture import clearing_starts, local_points
 from .result import SearchResult
-from .support import FingertipSupport
+from .support import FingertipSupport, below_support
 
 __all__ = ["configure_poses"]
 
@@ -37,6 +38,52 @@ def _wrap_into(angle: float, lo: float, hi: float) -> float | None:
     return None
 
 
+def _tips_x(model: RobotModel, table: HandTable, spread: str, opening: float) -> np.ndarray | None:
+    """(F,) the distal links' tip ends along the palm's closing axis x [m] (palm frame) at this preshape, or
+    None outside the joint limits."""
+    entry = table.entries.get((spread, opening))
+    if entry is None:
+        return None
+    xs = []
+    for j in table.distal:
+        ends, _ = local_points(model.collision_model.geometryObjects[model.hand_geom_ids[j]].geometry)
+        W = entry[1][j][:3, :3] @ ends.T + entry[1][j][:3, 3:4]  # (3, P) palm frame
+        xs.append(W[0, int(np.argmax(W[2]))])  # the end furthest along out
+    return np.asarray(xs)
+
+
+def _landing_start(model: RobotModel, obj: np.ndarray, T_palm: np.ndarray, table: HandTable,
+                   spreads: tuple[str, ...], config: SearchConfig, landing: FingertipSupport) -> np.ndarray:
+    """(S,) per spread the index into the hand's openings of the landing preshape at this palm pose (4, 4),
+    or -1: the most closed opening at which every fingertip lies outside the target's side it faces across
+    the closing axis (a finger's side is the one it points to fully open; the sides are those of the points
+    within ``config.landing_band`` of the palm's axis along y), and some distal link reaches below the support
+    plane (``below_support`` at tolerance 0): the fingers come down on the table beside the object."""
+    out = np.full(len(spreads), -1, dtype=np.int64)
+    P = (obj - T_palm[:3, 3]) @ T_palm[:3, :3]  # palm frame
+    P = P[np.abs(P[:, 1]) <= config.landing_band]
+    if P.shape[0] == 0:
+        return out
+    side_pos, side_neg = float(P[:, 0].max()), float(-P[:, 0].min())
+    touching = replace(landing, tolerance=0.0)
+    shapes, openings = model.hand_shapes(), model.hand.opening_steps
+    for s_k, spread in enumerate(spreads):
+        fully_open = _tips_x(model, table, spread, min(openings))
+        if fully_open is None:
+            continue
+        sign = np.where(fully_open >= 0.0, 1.0, -1.0)
+        for o_k in np.argsort(-np.asarray(openings)):  # closed towards open
+            tips = _tips_x(model, table, spread, openings[o_k])
+            if tips is None:
+                continue
+            if np.all(sign * tips >= np.where(sign > 0, side_pos, side_neg)):
+                entry = table.entries[(spread, openings[o_k])]
+                if any(bool(below_support(shapes, j, T_palm, entry[1][j], touching)[0]) for j in table.distal):
+                    out[s_k] = int(o_k)
+                break
+    return out
+
+
 def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel,
                     config: SearchConfig = SearchConfig(), max_candidates: int | None = None,
                     object_points: np.ndarray | None = None,
@@ -47,7 +94,8 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     The closing axis may be matched either way round (x or -x): the roll nearer the joint's mid-range that
     reaches the pose is taken first. ``point_index`` of each candidate is the index of its pose.
     ``object_points`` (N, 3) [m]: the target's points, for the aperture rule (None: no object to clear).
-    ``support``: the support plane the distal links may rest on (``search.support``), or None.
+    ``support``: the support plane the distal links may rest on (``search.support``; with
+    ``config.fingertips_on_support``) and land below (``config.fingertips_land``, ``_landing_start``), or None.
     """
     T_targets = np.asarray(T_targets, dtype=np.float64).reshape(-1, 4, 4)
     t0 = time.perf_counter()
@@ -62,6 +110,9 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     roll_k = model.roll_joint_index
     lo, hi = model.arm_lower[roll_k], model.arm_upper[roll_k]
     home = np.asarray(model.home_q_arm)
+    resting = support if config.fingertips_on_support else None
+    landing = None if support is None or not config.fingertips_land else replace(support,
+                                                                                  tolerance=config.landing_depth)
     candidates: list[Candidate] = []
     ms_ik = 0.0
     poses = [(i, T, float(s)) for i, T in enumerate(T_targets) for s in standoffs]
@@ -105,13 +156,21 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
             starts = np.zeros(len(hand.spread_names), dtype=np.int64) if translate else clearing_starts(
                 obj, T_palm[None], table, hand.spread_names, hand.grasp_sphere.radius, config.aperture_rule,
                 config.aperture_clearance)[0]
+            lands = None if landing is None or translate else _landing_start(model, obj, T_palm, table,
+                                                                              hand.spread_names, config, landing)
             for s_k, spread in enumerate(hand.spread_names):
                 start = int(starts[s_k])
-                if start < 0:
+                found = None
+                if lands is not None and lands[s_k] >= 0:  # the fingers land on the support beside the object
+                    found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {},
+                                             standoff, int(lands[s_k]), int(lands[s_k]), landing)
+                if found is None and start < 0:
                     counts["too_wide"] += 1
                     continue
-                found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {}, standoff,
-                                         start, None if translate else start + config.opening_relax, support)
+                if found is None:  # the most closed free opening that clears the target by the aperture rule
+                    found = smallest_opening(model, obstacle, q, T_palm, spread, hand.opening_steps, table, {},
+                                             standoff, start, None if translate else start + config.opening_relax,
+                                             resting)
                 if found is None:
                     counts["no_free_opening"] += 1
                     continue

@@ -31,14 +31,16 @@ log = logging.getLogger(__name__)
 CONFIG = SearchConfig
 
 
-def _obstacle(scene: p.Scene, config: SearchConfig) -> tuple[Obstacle, FingertipSupport | None, float]:
+def _obstacle(scene: p.Scene, config: SearchConfig,
+              proposal: bool = False) -> tuple[Obstacle, FingertipSupport | None, float]:
     """The scene's coal octree, the support the fingertips may rest on (with a plane in the scene and
-    ``config.fingertips_on_support``; else None) and the milliseconds they took to build."""
+    ``config.fingertips_on_support``, or for a seed 002 ``proposal`` ``config.fingertips_land``; else None) and
+    the milliseconds they took to build."""
     t0 = time.perf_counter()
     points = np.asarray(scene.cloud.points, np.float64)
     obstacle = obstacle_from_points(points)
     support = None
-    if scene.plane is not None and config.fingertips_on_support:
+    if scene.plane is not None and (config.fingertips_on_support or (proposal and config.fingertips_land)):
         support = fingertip_support(points, np.asarray(scene.labels), np.asarray(scene.plane.normal, np.float64),
                                     float(scene.plane.offset), config.support_band, config.support_tolerance)
     return obstacle, support, (time.perf_counter() - t0) * 1e3
@@ -84,7 +86,7 @@ class SearchHandler:
         scene = request.scene
         segment = proposal_segment(scene, request.target)
         points = np.asarray(scene.cloud.points, np.float64)[np.asarray(scene.labels) == segment]
-        obstacle, fingertips, ms_occupancy = _obstacle(scene, self.config)
+        obstacle, fingertips, ms_occupancy = _obstacle(scene, self.config, proposal=True)
         try:
             support = None if scene.plane is None else (np.asarray(scene.plane.normal, np.float64),
                                                         float(scene.plane.offset))
