@@ -77,7 +77,7 @@ class RobotCache:
         if cached is not None:
             return cached
         desc: p.RobotDescription | None = None
-        if self.caller is not None and robot in self.caller.instances("adapter"):
+        if self.caller is not None and self.caller.is_live("adapter", robot):
             desc = self.caller.call("adapter", "describe", p.DescribeRequest(), instance=robot, timeout=timeout,
                                     expect=p.RobotDescription)
         if desc is None:

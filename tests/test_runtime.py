@@ -142,3 +142,32 @@ def test_recorder_writes_one_recording_per_request(embedded_session, tmp_path):
     assert verify.returncode == 0, verify.stderr
     printed = subprocess.run([str(rerun), "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=60)
     assert '"req-42"' in printed.stdout and '"stairgrasp"' in printed.stdout
+
+
+def test_a_young_view_waits_for_the_instance_asked_for(router, client_session):
+    """``Caller.is_live``: one instance's token already seen (an in-process adapter's) must not make another
+    process's, arriving a moment later, look absent to a subscriber that is still young; an old subscriber's
+    answer is final at once. Real Zenoh through a router: a second session declares its token 0.5 s late."""
+    from stairgrasp.services.runtime import NodeConfig, open_session
+
+    first = client_session.liveliness().declare_token(p.alive_key("adapter", "stair2"))
+    with open_session(NodeConfig(mode="client", connect=(router,))) as other:
+        caller = Caller(client_session, discovery_wait_s=3.0)
+        late = threading.Timer(0.5, lambda: tokens.append(other.liveliness().declare_token(
+            p.alive_key("adapter", "stair1"))))
+        tokens: list = []
+        late.start()
+        try:
+            t0 = time.monotonic()
+            assert caller.is_live("adapter", "stair1")
+            assert time.monotonic() - t0 < 2.9  # found when it came, not when the view came of age
+            assert caller.instances("adapter") == ["stair1", "stair2"]
+            time.sleep(max(0.0, 3.1 - (time.monotonic() - t0)))
+            t1 = time.monotonic()
+            assert not caller.is_live("adapter", "stair3") and time.monotonic() - t1 < 0.5  # of age: at once
+        finally:
+            late.cancel()
+            for t in tokens:
+                t.undeclare()
+            first.undeclare()
+            caller.close()

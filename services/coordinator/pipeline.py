@@ -186,7 +186,7 @@ class Pipeline:
 
         # capture, or the client's own cloud
         left = self._check(state, budget, "capture")
-        adapter_live = robot in self.caller.instances("adapter")
+        adapter_live = self.caller.is_live("adapter", robot)
         start: p.RobotState | None = None
         if request.cloud is None:
             if not adapter_live:

@@ -116,6 +116,25 @@ class Caller:
         none yet is waited for (until it finds one or comes of age): through a router, the tokens of other
         processes can arrive a moment after the subscriber is declared, and "none live" must not be answered
         from a view that is not complete yet. An older subscriber's answer is final at once."""
+        inst = self._subscriber(service)
+        found = inst.snapshot()
+        while not found and time.monotonic() - inst.created < self.discovery_wait_s:
+            time.sleep(0.05)
+            found = inst.snapshot()
+        return found
+
+    def is_live(self, service: str, instance: str) -> bool:
+        """Whether ``instance`` of ``service`` is live. As ``instances``, a young subscriber is waited for until
+        it sees that instance or comes of age: one process's token (an in-process adapter's) arriving first must
+        not make another process's look absent (a request naming a robot whose adapter runs elsewhere)."""
+        inst = self._subscriber(service)
+        while instance not in inst.snapshot():
+            if time.monotonic() - inst.created >= self.discovery_wait_s:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def _subscriber(self, service: str) -> "_Instances":
         with self._lock:
             inst = self._services.get(service)
         if inst is None:
@@ -124,11 +143,7 @@ class Caller:
                 inst = self._services.setdefault(service, created)
             if inst is not created:
                 created.close()
-        found = inst.snapshot()
-        while not found and time.monotonic() - inst.created < self.discovery_wait_s:
-            time.sleep(0.05)
-            found = inst.snapshot()
-        return found
+        return inst
 
     def call(self, service: str, verb: str, message: p.WireModel, *, timeout: float = 10.0,
              request_id: str | None = None, instance: str | None = None,
