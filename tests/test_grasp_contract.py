@@ -20,7 +20,7 @@ from stairgrasp.services.robot_model.aperture import finger_bounds, object_profi
 from stairgrasp.services.search import SearchConfig, expand
 from stairgrasp.services.search.openings import HandTable
 
-from test_stair2_trials import BOX, BOX_XY, TABLE_Z, _box_scene, _ik, _top_down
+from test_stair2_trials import BOX, BOX_XY, TABLE_Z, _box_scene, _ik, _top_down, spy_set_hand
 
 
 def _box_cloud(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -197,14 +197,7 @@ def test_execute_pre_shapes_where_the_trajectory_does(monkeypatch) -> None:
         times = np.r_[transit.times, transit.times[-1] + 0.05 * np.arange(1, len(grasp.approach) + 2)]
         arm = np.vstack((transit.q, grasp.approach[:1], grasp.approach))  # the pre-grasp twice: the hand moves there
         names = list(adapter.entry.arm_joints) + list(adapter.entry.hand.joint_names)
-        placed = []
-        real = trials_module.set_hand
-
-        def spy(m, d, q, *a, **k):
-            placed.append((np.asarray(q).copy(), world.q_arm().copy()))
-            return real(m, d, q, *a, **k)
-
-        monkeypatch.setattr(trials_module, "set_hand", spy)
+        placed = spy_set_hand(monkeypatch, world)
         for late in (True, False):
             hand = np.tile(grasp.q_hand, (len(arm), 1))
             if late:

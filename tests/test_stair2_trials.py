@@ -193,6 +193,22 @@ def test_trials_are_deterministic_and_the_physics_honest(world: SimWorld) -> Non
     assert np.all(m.geom_friction[:, 0] <= 1.0)
 
 
+def spy_set_hand(monkeypatch, world: SimWorld) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Test helper: every kinematic hand placement of the trials (``trials.set_hand``) from now on, as (hand
+    joints, the arm's joints then), in order; the placements still happen."""
+    import stairgrasp.adapters.stair2.trials as trials
+
+    placed: list[tuple[np.ndarray, np.ndarray]] = []
+    real = trials.set_hand
+
+    def spy(m, d, q, *a, **k):
+        placed.append((np.asarray(q).copy(), world.q_arm().copy()))
+        return real(m, d, q, *a, **k)
+
+    monkeypatch.setattr(trials, "set_hand", spy)
+    return placed
+
+
 def test_a_plan_that_pre_shapes_at_the_pre_grasp_keeps_the_start_hand_through_the_transit(world: SimWorld,
                                                                                             monkeypatch) -> None:
     """``transit_hand`` (the adapter's reading of a plan that pre-shapes at the pre-grasp): the hand is placed
@@ -206,14 +222,7 @@ def test_a_plan_that_pre_shapes_at_the_pre_grasp_keeps_the_start_hand_through_th
     kin = trials.ArmKinematics(world, TrialConfig().damping)
     q_pre = trials._solve_approach(kin, grasp.q_arm, kin.palm_pose(grasp.q_arm), TrialConfig().approach_distance)[0][0]
     path = JointTrajectory.straight(start, q_pre)
-    placed = []
-    real = trials.set_hand
-
-    def spy(m, d, q, *a, **k):
-        placed.append((np.asarray(q).copy(), world.q_arm().copy()))
-        return real(m, d, q, *a, **k)
-
-    monkeypatch.setattr(trials, "set_hand", spy)
+    placed = spy_set_hand(monkeypatch, world)
     open_power = BARRETT_HAND.joint_values("power", 0.0)
     r = run_trial(world, grasp, fast=False, trajectory=path, transit_hand=open_power)
     assert r.held

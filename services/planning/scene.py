@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from stairgrasp.services.planning.errors import PlanningError
-from stairgrasp.services.robot_model import Obstacle, obstacle_from_points
+from stairgrasp.services.robot_model import Obstacle, RobotModelError, obstacle_from_points, support_plane_points
 
 __all__ = ["PlanningScene", "SceneObstacle"]
 
@@ -101,7 +101,7 @@ class PlanningScene:
         """From a world cloud (N, 3) [m] and per-point segment labels (N,); the points labelled
         ``target_segment`` are the object to grasp. ``plane`` (unit normal (3,), offset [m]): the support plane;
         its points are those labelled -1 (support or none) at most ``band`` [m] above it or anywhere below
-        (search's rule, ``search.support.fingertip_support``), left out of ``on_support``."""
+        (``robot_model.support_plane_points``, search's rule too), left out of ``on_support``."""
         p = np.asarray(points_world, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
             raise PlanningError(f"points must be a finite (N, 3) array, got shape {p.shape}")
@@ -117,10 +117,10 @@ class PlanningScene:
         rest = full if keep.all() else SceneObstacle.from_points(p[keep], resolution)
         on_support = None
         if plane is not None and labels is not None:
-            n = np.asarray(plane[0], dtype=np.float64)
-            if n.shape != (3,) or not np.all(np.isfinite(n)) or not np.linalg.norm(n) > 0:
-                raise PlanningError(f"the plane's normal must be a finite non-zero (3,), got {plane[0]}")
-            on_plane = (np.asarray(labels) == -1) & (p @ (n / np.linalg.norm(n)) - float(plane[1]) <= band)
+            try:
+                on_plane = support_plane_points(p, labels, plane[0], plane[1], band)
+            except RobotModelError as e:
+                raise PlanningError(str(e)) from None
             on_support = SceneObstacle.from_points(p[keep & ~on_plane], resolution)
         return cls(full, rest, on_support=on_support)
 

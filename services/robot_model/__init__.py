@@ -12,6 +12,7 @@ from stairgrasp.services.robot_model.model import (
     Obstacle,
     RobotModel,
     obstacle_from_points,
+    support_plane_points,
 )
 from stairgrasp.services.robot_model.srs_ik import SphericalWristIK, SRSConfig
 from stairgrasp.services.robot_model.voxels import ShapeTable, VoxelGrid
@@ -29,4 +30,5 @@ __all__ = [
     "obstacle_from_points",
     "solve_ik",
     "solve_ik_batch",
+    "support_plane_points",
 ]

@@ -80,6 +80,22 @@ def obstacle_from_points(points_world: np.ndarray, resolution: float = 0.01) -> 
     return obstacle
 
 
+def support_plane_points(points_world: np.ndarray, labels: np.ndarray, normal: np.ndarray, offset: float,
+                         band: float) -> np.ndarray:
+    """(N,) bool: the support plane's points of a perceived cloud (N, 3) [m] with its segment labels (N,):
+    those labelled -1 (support or none) at most ``band`` [m] above the plane ``normal . p = offset`` (normal
+    pointing up, normalised here) or anywhere below it. The one rule search and planning use to leave the
+    table out of what the fingertips meet."""
+    p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+    labels = np.asarray(labels).reshape(-1)
+    n = np.asarray(normal, dtype=np.float64)
+    if labels.shape[0] != p.shape[0]:
+        raise RobotModelError(f"labels must have one entry per point, got {labels.shape[0]} for {p.shape[0]}")
+    if n.shape != (3,) or not np.all(np.isfinite(n)) or not np.linalg.norm(n) > 0:
+        raise RobotModelError(f"the plane's normal must be a finite non-zero 3-vector, got {normal}")
+    return (labels == -1) & (p @ (n / np.linalg.norm(n)) - float(offset) <= band)
+
+
 def _obstacle_parts(obstacle: Obstacle) -> tuple[coal.CollisionGeometry, coal.Transform3s] | None:
     if obstacle is None:
         return None

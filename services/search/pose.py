@@ -38,27 +38,30 @@ def _wrap_into(angle: float, lo: float, hi: float) -> float | None:
     return None
 
 
-def _tips_x(model: RobotModel, table: HandTable, spread: str, opening: float) -> np.ndarray | None:
-    """(F,) the distal links' tip ends along the palm's closing axis x [m] (palm frame) at this preshape, or
-    None outside the joint limits."""
-    entry = table.entries.get((spread, opening))
-    if entry is None:
-        return None
-    xs = []
-    for j in table.distal:
-        ends, _ = local_points(model.collision_model.geometryObjects[model.hand_geom_ids[j]].geometry)
-        W = entry[1][j][:3, :3] @ ends.T + entry[1][j][:3, 3:4]  # (3, P) palm frame
-        xs.append(W[0, int(np.argmax(W[2]))])  # the end furthest along out
-    return np.asarray(xs)
+def _tips_x(model: RobotModel, table: HandTable) -> dict[tuple[str, float], np.ndarray]:
+    """Per preshape (spread, opening) of ``table`` (those within the joint limits) the distal links' tip ends
+    along the palm's closing axis x (F,) [m], palm frame: the same at every palm pose, so made once a call."""
+    ends = [local_points(model.collision_model.geometryObjects[model.hand_geom_ids[j]].geometry)[0]
+            for j in table.distal]
+    out = {}
+    for key, entry in table.entries.items():
+        xs = []
+        for j, e in zip(table.distal, ends):
+            W = entry[1][j][:3, :3] @ e.T + entry[1][j][:3, 3:4]  # (3, P) palm frame
+            xs.append(W[0, int(np.argmax(W[2]))])  # the end furthest along out
+        out[key] = np.asarray(xs)
+    return out
 
 
 def _landing_start(model: RobotModel, obj: np.ndarray, T_palm: np.ndarray, table: HandTable,
-                   spreads: tuple[str, ...], config: SearchConfig, landing: FingertipSupport) -> np.ndarray:
+                   spreads: tuple[str, ...], config: SearchConfig, landing: FingertipSupport,
+                   tips_x: dict[tuple[str, float], np.ndarray]) -> np.ndarray:
     """(S,) per spread the index into the hand's openings of the landing preshape at this palm pose (4, 4),
     or -1: the most closed opening at which every fingertip lies outside the target's side it faces across
     the closing axis (a finger's side is the one it points to fully open; the sides are those of the points
     within ``config.landing_band`` of the palm's axis along y), and some distal link reaches below the support
-    plane (``below_support`` at tolerance 0): the fingers come down on the table beside the object."""
+    plane (``below_support`` at tolerance 0): the fingers come down on the table beside the object.
+    ``tips_x``: ``_tips_x`` of ``table``."""
     out = np.full(len(spreads), -1, dtype=np.int64)
     P = (obj - T_palm[:3, 3]) @ T_palm[:3, :3]  # palm frame
     P = P[np.abs(P[:, 1]) <= config.landing_band]
@@ -68,12 +71,12 @@ def _landing_start(model: RobotModel, obj: np.ndarray, T_palm: np.ndarray, table
     touching = replace(landing, tolerance=0.0)
     shapes, openings = model.hand_shapes(), model.hand.opening_steps
     for s_k, spread in enumerate(spreads):
-        fully_open = _tips_x(model, table, spread, min(openings))
+        fully_open = tips_x.get((spread, min(openings)))
         if fully_open is None:
             continue
         sign = np.where(fully_open >= 0.0, 1.0, -1.0)
         for o_k in np.argsort(-np.asarray(openings)):  # closed towards open
-            tips = _tips_x(model, table, spread, openings[o_k])
+            tips = tips_x.get((spread, openings[o_k]))
             if tips is None:
                 continue
             if np.all(sign * tips >= np.where(sign > 0, side_pos, side_neg)):
@@ -113,6 +116,7 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
     resting = support if config.fingertips_on_support else None
     landing = None if support is None or not config.fingertips_land else replace(support,
                                                                                   tolerance=config.landing_depth)
+    tips_x = None if landing is None else _tips_x(model, table)
     candidates: list[Candidate] = []
     ms_ik = 0.0
     poses = [(i, T, float(s)) for i, T in enumerate(T_targets) for s in standoffs]
@@ -157,7 +161,8 @@ def configure_poses(T_targets: np.ndarray, obstacle: Obstacle, model: RobotModel
                 obj, T_palm[None], table, hand.spread_names, hand.grasp_sphere.radius, config.aperture_rule,
                 config.aperture_clearance)[0]
             lands = None if landing is None or translate else _landing_start(model, obj, T_palm, table,
-                                                                              hand.spread_names, config, landing)
+                                                                              hand.spread_names, config, landing,
+                                                                              tips_x)
             for s_k, spread in enumerate(hand.spread_names):
                 start = int(starts[s_k])
                 found = None

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stairgrasp.services.robot_model import Obstacle, obstacle_from_points
+from stairgrasp.services.robot_model import Obstacle, RobotModelError, obstacle_from_points, support_plane_points
 from stairgrasp.services.robot_model.voxels import ShapeTable
 
 from .errors import SearchError
@@ -52,14 +52,15 @@ def fingertip_support(points_world: np.ndarray, labels: np.ndarray, normal: np.n
     """The support of a perceived scene: points (N, 3) [m] with their segment labels (N,) (-1 = support or
     none) and the support plane (unit normal (3,), offset [m]). The plane's points are those labelled -1 at
     most ``band`` [m] above the plane or anywhere below it (the plane test refuses all that lies below); the
-    rest (the objects, and unlabelled points higher up) make the octree at ``resolution`` [m]."""
+    rest (the objects, and unlabelled points higher up) make the octree at ``resolution`` [m]
+    (``robot_model.support_plane_points``, planning's rule too)."""
     p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
-    labels = np.asarray(labels).reshape(-1)
-    if labels.shape[0] != p.shape[0]:
-        raise SearchError(f"labels must have one entry per point, got {labels.shape[0]} for {p.shape[0]}")
+    try:
+        plane = support_plane_points(p, labels, normal, offset, band)
+    except RobotModelError as e:
+        raise SearchError(str(e)) from None
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
-    plane = (labels == -1) & (p @ n - float(offset) <= band)
     rest = p[~plane]
     obstacle = obstacle_from_points(rest, resolution) if rest.shape[0] else None
     return FingertipSupport(n, float(offset), obstacle, float(tolerance))
