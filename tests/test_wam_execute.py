@@ -43,10 +43,12 @@ def plan():
     return chosen, g, P, T, int(idx[len(g.approach) - 1])
 
 
-def _rig(chosen, g, channel):
+def _rig(chosen, g, channel, start=None):
+    """The world with the arm at ``start`` (default: the pre-grasp), set before the bus's thread steps it: MuJoCo's
+    data must not be written from here while that thread runs ``mj_step`` (a crash, not an error)."""
     world = SimWorld.from_scene("table_box", seed=0)
     world.reset(seed=0)
-    world.set_arm(g.approach[0])
+    world.set_arm(g.approach[0] if start is None else start)
     world.set_hand(np.asarray(chosen.q_hand))  # the pre-shape (the hand's M command is not built)
     sim = SimulatedPuckBus(world, channel).start()
     host = can.Bus(interface="virtual", channel=channel)
@@ -128,12 +130,8 @@ def test_the_hand_pre_shapes_where_the_plan_does(plan) -> None:
                                  0.5 * np.array(STAIR2.acceleration_limits), 0.01)
     k = len(W) - 1  # the transit's end: the pre-grasp
     Q, times = np.vstack((W, P[1:])), np.concatenate((Tw, Tw[-1] + T[1:] - T[0]))
-    world, sim, host, driver, loop = _rig(chosen, g, "wam-exec-4")
+    world, sim, host, driver, loop = _rig(chosen, g, "wam-exec-4", start=start)
     try:
-        world.set_arm(start)
-        loop.stop()
-        loop = ControlLoop(driver, deadline_tolerance=float("inf"))
-        loop.start()
         at_spread = []
         orig = driver.move_spread
 
