@@ -55,6 +55,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
         raise SystemExit("stairgrasp train data: --out DIR is required (the shards' folder, outside the repository)")
     try:
         kw: dict[str, Any] = {} if args.max_trials is None else {"max_trials": args.max_trials}
+        kw["classes"] = args.classes
         if args.guide:
             kw.update(guide=str(Path(args.guide).resolve()), guide_top=args.guide_top)
         config = RankingDataConfig(**kw)
@@ -85,7 +86,9 @@ def _cmd_ranker(args: argparse.Namespace) -> int:
         path, _ = train_ranker([Path(d) for d in args.data.split(",")], out, seed=args.seed, jobs=args.jobs, config=config,
                                report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None,
                                records=Path(args.from_records) if args.from_records else None,
-                               records_weight=args.records_weight)
+                               records_weight=args.records_weight,
+                               ensemble_with=[Path(f) for f in args.ensemble_with.split(",")] if args.ensemble_with
+                               else ())
     except ValueError as e:
         raise SystemExit(f"stairgrasp train ranker: {e}") from None
     print(f"wrote {path} (sha256 {hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]})")
@@ -143,6 +146,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--guide", metavar="FILE",
                    help="data: a selection model whose best candidates each scene tries first (hard examples for "
                         "the next ranker; copy the shipped model aside first, as retraining overwrites it)")
+    p.add_argument("--classes", choices=["broad", "bulky"], default="broad",
+                   help="data: the objects' classes: broad (the 16 of shapes.BROAD_SHAPES) or bulky (those and "
+                        "bulky solids: blocks 8-28 cm, thick L and U bars, thick-walled shells)")
+    p.add_argument("--ensemble-with", metavar="FILE[,FILE]",
+                   help="ranker: write the average of the model fitted on --data and these tree models (fitted on "
+                        "other data; the shipped model is such an ensemble, docs/training.md)")
     p.add_argument("--guide-top", type=int, default=10, metavar="K",
                    help="data: how many of the --guide model's best candidates a scene tries first (default 10)")
     p.add_argument("--from-records", metavar="DIR",

@@ -75,6 +75,37 @@ def test_scenes_are_seeded_and_clutter_fits_the_region() -> None:
         RankingDataConfig(max_trials=0)
 
 
+def test_the_bulky_classes_add_solids_within_their_ranges_and_are_their_own_configuration(tmp_path) -> None:
+    """``classes="bulky"`` cycles the 16 broad classes and the three bulky solids (scenes 16, 36 and 56 of 19
+    classes: a block, a thick L or U, a thick shell), each drawn within its documented ranges; the broad data's
+    scenes are unchanged (their configuration does not name the classes), and the bulky data are another
+    configuration, so a folder of one refuses the other."""
+    from stairgrasp.clients.training.ranking_data import _config_dict
+    from stairgrasp.clients.training.shapes import BROAD_SHAPES, BULKY_SHAPES
+
+    bulky = RankingDataConfig(classes="bulky")
+    assert [c.name for c in BULKY_SHAPES[:len(BROAD_SHAPES)]] == [c.name for c in BROAD_SHAPES]
+    assert ranking_scene(SEED, 11) == ranking_scene(SEED, 11, RankingDataConfig(classes="broad"))
+    sizes = {}
+    for index in range(16, 16 + 19 * 8):
+        if index % 19 < 16 or bulky.is_clutter(index):
+            continue
+        scene, _, (name,) = ranking_scene(SEED, index, bulky)
+        shape = scene.objects[0].shape
+        sizes.setdefault(name, []).append((shape.type, dict(shape.params)))
+    assert set(sizes) == {"block", "thick_L", "thick_shell"} and all(len(v) >= 3 for v in sizes.values())
+    for kind, p in sizes["block"]:
+        assert kind == "box" and all(0.08 <= v <= 0.28 for v in p["size"])
+    for kind, p in sizes["thick_L"]:
+        assert kind in ("L", "U") and 0.14 <= p["length"] <= 0.36 and 0.04 <= p["thickness"] <= 0.13
+        assert p["width"] <= 0.12 and p["length"] > 3 * p["width"] - 1e-9
+    for kind, p in sizes["thick_shell"]:
+        assert kind == "shell" and 0.012 <= p["wall"] <= 0.04 and p["wall"] <= 0.4 * min(p["radii"]) + 1e-9
+    assert "classes" not in _config_dict(RankingDataConfig()) and _config_dict(bulky)["classes"] == "bulky"
+    with pytest.raises(RankingDataError, match="classes"):
+        RankingDataConfig(classes="bench")
+
+
 def test_ranking_metrics_judge_per_scene() -> None:
     from stairgrasp.clients.training.ranker import ranking_metrics
 

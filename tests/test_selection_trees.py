@@ -86,6 +86,11 @@ def test_a_file_of_another_feature_set_or_with_broken_trees_is_refused(tmp_path)
     _write(path, cyclic)
     with pytest.raises(SelectionError, match="children"):
         load_model(path)
+    shared = dict(doc, right=list(doc["right"]))
+    shared["right"][inner] = shared["left"][inner]  # two edges into one node: a graph, not a tree (the lockstep
+    _write(path, shared)                             # layout would place the node twice)
+    with pytest.raises(SelectionError, match="one parent"):
+        load_model(path)
     _write(path, {**doc, "feature": [len(names) + 3 if f >= 0 else f for f in doc["feature"]]})
     with pytest.raises(SelectionError, match="index the"):
         load_model(path)
@@ -145,3 +150,66 @@ def test_the_selection_service_scores_with_a_tree_model_file(tmp_path) -> None:
     np.testing.assert_allclose(scores.p_good, score(model, np.asarray(scores.features, np.float64)), atol=1e-4)
     # the same as the offline path the benchmarks and the training use
     np.testing.assert_allclose(scores.p_good, score_candidates(view, cands, robot, model), atol=1e-4)
+
+
+def test_an_ensemble_scores_the_mean_of_its_members_raw_scores_and_refuses_other_feature_sets(tmp_path) -> None:
+    from stairgrasp.services.selection import average_models
+
+    clf_a, X, names = _fitted(iters=30)
+    rng = np.random.default_rng(SEED + 1)
+    Xb = rng.normal(size=(500, len(names)))
+    yb = ((np.abs(Xb[:, 0]) < 0.6) & (Xb[:, 3] > 0.0)).astype(int)
+    clf_b = HistGradientBoostingClassifier(max_iter=20, max_leaf_nodes=7, random_state=SEED).fit(Xb, yb)
+    a = from_sklearn(clf_a, names, "rank", platt=(0.9, -0.2))
+    b = from_sklearn(clf_b, names, "rank", platt=(1.1, 0.1))
+    both = average_models([a, b], metadata={"note": "ensemble"})
+    assert both.n_trees == 50 and both.platt == pytest.approx((1.0, -0.05))
+    z = 0.5 * (clf_a.decision_function(X) + clf_b.decision_function(X))
+    np.testing.assert_allclose(raw_scores(both, X), z, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(score(both, X), 1.0 / (1.0 + np.exp(-(1.0 * z - 0.05))), atol=1e-12)
+    path = tmp_path / "ensemble.json"
+    save_model(both, path)
+    np.testing.assert_array_equal(score(load_model(path), X), score(both, X))  # plain data, as any tree model
+    seed_names = feature_names_of("seed")
+    clf_s = HistGradientBoostingClassifier(max_iter=5, random_state=SEED).fit(X[:, :len(seed_names)],
+                                                                                (X[:, 0] > 0).astype(int))
+    with pytest.raises(SelectionError, match="share a feature set"):
+        average_models([a, from_sklearn(clf_s, seed_names, "seed")])
+    with pytest.raises(SelectionError, match="two or more"):
+        average_models([a])
+
+
+def test_train_ranker_refuses_an_ensemble_member_that_is_not_a_tree_model(tmp_path) -> None:
+    """`train ranker --ensemble-with` as a user types it: a logistic model or a missing file is a clear error
+    before any data is read."""
+    import subprocess
+    import sys
+
+    from stairgrasp.services.selection.service import SHIPPED_MODEL_PATH
+
+    for member, message in ((SHIPPED_MODEL_PATH.with_name("seed.json"), "is not a tree model"),
+                            (tmp_path / "missing.json", "cannot read selection model")):
+        run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "ranker", "--data",
+                              str(tmp_path / "no-data"), "--out", str(tmp_path / "m.json"), "--ensemble-with",
+                              str(member)], capture_output=True, text=True, timeout=300)
+        assert run.returncode != 0 and message in run.stderr and "Traceback" not in run.stderr
+
+
+def test_the_ranker_ensemble_is_judged_on_the_held_out_scenes_and_names_its_members(tmp_path) -> None:
+    from stairgrasp.clients.training.ranker import RankingSet, _ensemble, _ensemble_member
+
+    clf_a, X, names = _fitted(iters=30)
+    clf_b, _, _ = _fitted(iters=10)
+    member = tmp_path / "member.json"
+    save_model(from_sklearn(clf_b, names, "rank", metadata={"trained_on": {"data": "other"}, "rebuild": "cmd"}),
+               member)
+    fitted = from_sklearn(clf_a, names, "rank", metadata={"trained_on": {"data": "here"}, "rebuild": "train"})
+    y = ((np.abs(X[:, 0]) < 0.7) & (X[:, 3] > -0.2)).astype(int)
+    held = RankingSet(X, y, y, np.repeat(np.arange(60), 10), np.array(["box"] * len(y)), names, "rank")
+    evaluation = {"holdout": {}}
+    both = _ensemble(fitted, [_ensemble_member(member, tmp_path)], held, evaluation, "robust")
+    assert both.n_trees == 40 and evaluation["holdout"]["ensemble"]["held"]["top1"] > 0.9
+    files = [m.get("file") for m in both.metadata["members"]]
+    assert files == ["fitted here", "member.json"] and both.metadata["members"][1]["rebuild"] == "cmd"
+    assert "--ensemble-with member.json" in both.metadata["rebuild"]
+    assert both.metadata["evaluation"]["holdout"]["ensemble"]["held"]["top1"] > 0.9

@@ -293,7 +293,7 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
                  holdout_share: float = 0.15, folds: int = 10, report: TextIO | None = None,
                  evaluate: bool = True, seed_model: Path | None = None,
                  holdout_scenes: int = 24, records: Path | None = None,
-                 records_weight: int = 5) -> tuple[Path, dict[str, Any]]:
+                 records_weight: int = 5, ensemble_with: Sequence[Path] = ()) -> tuple[Path, dict[str, Any]]:
     """Fit the ranking model on the shards of ``data_dir`` (a folder or several) and write it to ``out``. The last
     ``holdout_share`` of each folder's scenes (by index) are held out: never fitted on, they judge the model
     (``evaluate_rankings``, beside the logistic models), and the first ``holdout_scenes`` of them are written beside the model
@@ -301,10 +301,14 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
     19-feature logistic model fitted on the same scenes is written there too. With ``records`` (a coordinator's
     records directory) the robot's reported outcomes join the final fit (``selection.record_samples``: each
     reported request's chosen candidate, its recorded features, the latest report's label, counted
-    ``records_weight`` times), not the evaluation; the file's metadata names them. Returns (the file, the
-    evaluation)."""
+    ``records_weight`` times), not the evaluation; the file's metadata names them. With ``ensemble_with`` (tree
+    model files of the same feature set, fitted on other data), the file written is the average of the model
+    fitted here and those (``trees.average_models``), judged on the held-out scenes beside the model fitted here
+    (``evaluation["holdout"]["ensemble"]``), its members named in the metadata with their sha256 and how they
+    were made. Returns (the file, the evaluation)."""
     from stairgrasp.services.selection import TrainConfig, feature_names_of, save_model, train
 
+    members = [_ensemble_member(Path(p), data_dir) for p in ensemble_with]
     data = load_ranking_set(data_dir, jobs=jobs)
     fit_set, held_set, cut = split_scenes(data, holdout_share, folds)
     evaluation = evaluate_rankings(fit_set, config, seed, folds, held_set) if evaluate else {}
@@ -317,11 +321,13 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
                        "holdout_from_scene": int(cut), "holdout_scenes": int(len(np.unique(held_set.scene)))},
         "config": asdict(config),
         "evaluation": _compact(evaluation),
-        "rebuild": "stairgrasp train data --out DIR --jobs 2 && stairgrasp train ranker --data DIR --jobs 2",
+        "rebuild": _rebuild(data),
     }
     if records is not None:
         fit_set, meta["records"] = _with_records(fit_set, records, records_weight)
     model = fit_ranker(fit_set, config, seed, meta)
+    if members:
+        model = _ensemble(model, members, held_set, evaluation, config.label)
     out.parent.mkdir(parents=True, exist_ok=True)
     digest = save_model(model, out)
     if len(held_set.held):
@@ -335,6 +341,55 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
     if report is not None:
         _print_report(evaluation, data, report)
     return out, evaluation
+
+
+def _rebuild(data: RankingSet) -> str:
+    """The commands that make ``data`` and fit the model on it (of several folders, the first's)."""
+    config = (data.summaries[0].get("config") or {}) if data.summaries else {}
+    seed = data.summaries[0].get("seed", 0) if data.summaries else 0
+    extra = f" --classes {config['classes']}" if config.get("classes", "broad") != "broad" else ""
+    return (f"stairgrasp train data --out DIR --jobs 2 --scenes {len(data.summaries)} --seed {seed}{extra} && "
+            "stairgrasp train ranker --data DIR --jobs 2")
+
+
+def _ensemble_member(path: Path, data_dir: Path | Sequence[Path]) -> tuple[Any, dict[str, Any]]:
+    """A tree model file to average with (``train_ranker``'s ``ensemble_with``) and what its metadata says of it."""
+    import json
+
+    from stairgrasp.services.selection import SelectionError, TreeModel, load_model
+
+    try:
+        model = load_model(path)
+    except SelectionError as e:
+        raise ValueError(f"ensemble member: {e}") from None
+    if not isinstance(model, TreeModel):
+        raise ValueError(f"ensemble member {path} is not a tree model (a logistic model cannot be averaged in)")
+    meta = model.metadata or {}
+    return model, {"file": path.name, "sha256": json.loads(path.read_text())["sha256"],
+                   "trained_on": meta.get("trained_on"), **({"members": meta["members"]} if "members" in meta else {}),
+                   "rebuild": meta.get("rebuild"), "evaluation_holdout": (meta.get("evaluation") or {}).get("holdout")}
+
+
+def _ensemble(model: Any, members: list[tuple[Any, dict[str, Any]]], held_set: RankingSet,
+              evaluation: dict[str, Any], label: str) -> Any:
+    """``model`` averaged with ``members``; the held-out figures of the ensemble join ``evaluation``."""
+    from stairgrasp.services.selection import average_models, score
+
+    meta = {**(model.metadata or {}),
+            "members": [{"file": "fitted here", "trained_on": (model.metadata or {}).get("trained_on")},
+                        *[m[1] for m in members]]}
+    meta["rebuild"] = (f"{meta['rebuild']} --ensemble-with {','.join(m[1]['file'] for m in members)} (each member "
+                       "rebuilt by its own command, below)")
+    ensemble = average_models([model, *[m[0] for m in members]], model.calibration, meta)
+    if len(held_set.held) and evaluation:
+        p = score(ensemble, held_set.X)
+        evaluation.setdefault("holdout", {})["ensemble"] = {
+            "held": ranking_metrics(p, held_set.held, held_set.scene),
+            label: ranking_metrics(p, held_set.label(label), held_set.scene),
+            "per_class_top1": _per_class(p, held_set)}
+        meta["evaluation"] = _compact(evaluation)
+        ensemble = average_models([model, *[m[0] for m in members]], model.calibration, meta)
+    return ensemble
 
 
 def split_scenes(data: RankingSet, holdout_share: float, folds: int) -> tuple[RankingSet, RankingSet, int]:

@@ -5,7 +5,8 @@ Issue #28 item 3 (docs/training.md "The ranking model's data"). Each scene ``ind
 1. the scene (``ranking_scene``): seven scenes in ten hold one object of ``shapes.BROAD_SHAPES`` (the 11
    training classes and the large, light, compliant, ring, shell and low ones; class ``index mod 16``); three
    in ten hold 3-8 objects drawn from the same classes, placed close together or touching (gap 0-2 cm,
-   clutter placement). Never a benchmark class or builder. Its generators are the children of
+   clutter placement); with ``classes="bulky"`` the classes are ``shapes.BULKY_SHAPES`` (class ``index mod
+   19``). Never a benchmark class or builder. Its generators are the children of
    ``SeedSequence([seed, RANKING_STREAM, index])``;
 2. capture -> perceive -> the search's candidates (mode ``full``), as the services compute them
    (``clients/simloop.py``);
@@ -43,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FAILURES", "RANKING_STREAM", "RankingDataConfig", "RankingDataError", "Shard", "generate",
+__all__ = ["CLASS_SETS", "FAILURES", "RANKING_STREAM", "RankingDataConfig", "RankingDataError", "Shard", "generate",
            "load_shard", "load_shards", "ranking_scene", "scene_shard"]
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,10 @@ FAILURES = ("", "pregrasp", "trajectory", "close", "lift", "shake")
 """A trial's failure stage, coded by its index (0 = none: held)."""
 _FORMAT = "stairgrasp.selection.ranking-shard"
 _VERSION = 1
+
+
+CLASS_SETS = ("broad", "bulky")
+"""The ``RankingDataConfig.classes`` names (``shapes.BROAD_SHAPES``, ``shapes.BULKY_SHAPES``)."""
 
 
 class RankingDataError(ValueError):
@@ -72,6 +77,8 @@ class RankingDataConfig:
             placement gap range [m].
         low_pad_friction: the pad friction of the robustness trial (0 = no robustness trial).
         guide: a selection model file whose ``guide_top`` best candidates a scene tries first ("" = none; step 3).
+        classes: the single objects' and the clutter's classes: ``"broad"`` (``shapes.BROAD_SHAPES``) or
+            ``"bulky"`` (``shapes.BULKY_SHAPES``: those and the bulky solids).
     """
 
     max_trials: int = 40
@@ -83,8 +90,11 @@ class RankingDataConfig:
     low_pad_friction: float = 0.5
     guide: str = ""
     guide_top: int = 10
+    classes: str = "broad"
 
     def __post_init__(self) -> None:
+        if self.classes not in CLASS_SETS:
+            raise RankingDataError(f"classes must be one of {sorted(CLASS_SETS)}, got {self.classes!r}")
         if self.max_trials < 1 or self.max_attempts < self.max_trials or self.give_up_after < 1:
             raise RankingDataError(f"need max_trials >= 1, max_attempts >= max_trials, give_up_after >= 1: {self}")
         if not 0.0 <= self.clutter_share <= 1.0 or not 2 <= self.objects[0] <= self.objects[1] <= 10:
@@ -147,17 +157,18 @@ def ranking_scene(seed: int, index: int, config: RankingDataConfig = RankingData
     """Scene ``index`` of the seed's ranking data: (``Scene``, world seed, the objects' class names)."""
     from stairgrasp.adapters.stair2.scene import SceneError, place_objects, scene_from_dict
     from stairgrasp.clients.catalogue import scene_document
-    from stairgrasp.clients.training.shapes import BROAD_SHAPES
+    from stairgrasp.clients.training.shapes import BROAD_SHAPES, BULKY_SHAPES
 
+    shapes = BULKY_SHAPES if config.classes == "bulky" else BROAD_SHAPES
     object_seq, world_seq = np.random.SeedSequence([int(seed), RANKING_STREAM, int(index)]).spawn(2)
     rng = np.random.default_rng(object_seq)
     world_seed = int(world_seq.generate_state(1)[0])
     if not config.is_clutter(index):
-        cls = BROAD_SHAPES[index % len(BROAD_SHAPES)]
+        cls = shapes[index % len(shapes)]
         doc = scene_document(f"rank_{seed}_{index}", [{"name": cls.name, **cls.build(rng)}])
         return scene_from_dict(doc), world_seed, [cls.name]
     n = int(rng.integers(config.objects[0], config.objects[1] + 1))
-    picked = [BROAD_SHAPES[int(k)] for k in rng.integers(len(BROAD_SHAPES), size=n)]
+    picked = [shapes[int(k)] for k in rng.integers(len(shapes), size=n)]
     objs = [{"name": f"{c.name}_{k}", **c.build(rng)} for k, c in enumerate(picked)]
     gap = round(float(rng.uniform(*config.gap)), 4)
     while True:  # objects that do not fit the region are left out, the last drawn first
@@ -261,6 +272,8 @@ def _config_dict(config: RankingDataConfig) -> dict[str, Any]:
     d = json.loads(json.dumps(asdict(config)))  # tuples as lists, as read back
     if not config.guide:  # unguided data keep the configuration they were written with
         d.pop("guide"), d.pop("guide_top")
+    if config.classes == "broad":  # so do data of the broad classes
+        d.pop("classes")
     return d
 
 

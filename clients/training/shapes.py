@@ -34,6 +34,18 @@ Classes (cycled by scene index, ``TRAINING_SHAPES``):
 - ``shell``: a hollow half-ellipsoid, semi-axes 6-18, 6-18 and 4-14 cm, wall 3-8 mm, open down (a helmet, a
   cover) or up (a basin);
 - ``low``: a low wide object, 1.2-5 cm high: a box 8-35 x 5-25 cm or a disc of radius 5-18 cm.
+
+``BULKY_SHAPES`` adds solids whose sides a hand's palm meets while its 12 cm fingers fall short of the far side
+(issue #28, third session: the broad data's side approaches hold 45-56% because cups, bowls and thin shells
+offer rims, and the model carries those odds over to bulky solids, on which side grasps fail), each with its own
+ranges, none a benchmark builder:
+
+- ``block``: a box every side of which is 8-28 cm (log-uniform), density log-uniform 60-1200 kg/m^3 (packed
+  cartons, crates, bricks of foam or wood);
+- ``thick_L``: an L or a U (half each) of thick bars: 14-36 cm long, bars 5-12 cm wide and 4-13 cm thick
+  (boots, brackets, furniture parts), density log-uniform 100-1200 kg/m^3;
+- ``thick_shell``: a hollow half-ellipsoid, semi-axes 7-18, 7-18 and 5-15 cm, wall 1.2-4 cm (moulded foam,
+  padded covers, thick plastic), density log-uniform 30-800 kg/m^3, open up or down.
 """
 
 from __future__ import annotations
@@ -45,7 +57,7 @@ import numpy as np
 
 from stairgrasp.clients.catalogue import ObjectClass
 
-__all__ = ["BROAD_SHAPES", "COMPLIANT", "DENSITY", "FRICTION", "LIGHT_DENSITY", "SHAPE_RANGES", "TRAINING_SHAPES"]
+__all__ = ["BROAD_SHAPES", "BULKY_SHAPES", "COMPLIANT", "DENSITY", "FRICTION", "LIGHT_DENSITY", "SHAPE_RANGES", "TRAINING_SHAPES"]
 
 DENSITY = (80.0, 2500.0)  # [kg/m^3], log-uniform
 FRICTION = (0.3, 1.0)  # uniform
@@ -70,6 +82,9 @@ SHAPE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
     "ring": {"radius": (0.05, 0.22), "tube_radius": (0.008, 0.035), "density": (300.0, 3000.0)},
     "shell": {"radius": (0.06, 0.18), "height": (0.04, 0.14), "wall": (0.003, 0.008)},
     "low": {"long": (0.08, 0.35), "short": (0.05, 0.25), "radius": (0.05, 0.18), "height": (0.012, 0.05)},
+    "block": {"side": (0.08, 0.28), "density": (60.0, 1200.0)},
+    "thick_L": {"length": (0.14, 0.36), "width": (0.05, 0.12), "thickness": (0.04, 0.13), "density": (100.0, 1200.0)},
+    "thick_shell": {"radius": (0.07, 0.18), "height": (0.05, 0.15), "wall": (0.012, 0.04), "density": (30.0, 800.0)},
 }
 """Each class's dimension ranges [m] (module docstring)."""
 
@@ -127,7 +142,13 @@ def _broad_shape(kind: str, rng: np.random.Generator) -> dict[str, Any]:
         radius = _log(rng, *r["radius"])
         return {"type": "ring", "radius": radius, "tube_radius": min(_log(rng, *r["tube_radius"]),
                                                                       round(0.45 * radius, 4))}
-    if kind == "shell":
+    if kind == "block":
+        return {"type": "box", "size": [_log(rng, *r["side"]) for _ in range(3)]}
+    if kind == "thick_L":
+        length, width = _log(rng, *r["length"]), _log(rng, *r["width"])
+        return {"type": "L" if rng.random() < 0.5 else "U", "length": length,
+                "width": width if length > 3 * width else round(length / 3.5, 4), "thickness": _log(rng, *r["thickness"])}
+    if kind in ("shell", "thick_shell"):
         radii = [_log(rng, *r["radius"]), _log(rng, *r["radius"]), _log(rng, *r["height"])]
         return {"type": "shell", "radii": radii, "wall": min(_lin(rng, *r["wall"]), round(0.4 * min(radii), 4)),
                 "opening": "down" if rng.random() < 0.5 else "up"}
@@ -165,3 +186,7 @@ BROAD_SHAPES: tuple[ObjectClass, ...] = TRAINING_SHAPES + tuple(
     ObjectClass(k, "-", _broad_builder(k)) for k in ("big_box", "tube", "ring", "shell", "low"))
 """The 11 training classes and the large, light, compliant, ring, shell and low ones (module docstring): the
 ranking model's data (``ranking_data.py``)."""
+
+BULKY_SHAPES: tuple[ObjectClass, ...] = BROAD_SHAPES + tuple(
+    ObjectClass(k, "-", _broad_builder(k)) for k in ("block", "thick_L", "thick_shell"))
+"""``BROAD_SHAPES`` and the bulky solids (module docstring): the ranking data's ``classes="bulky"``."""

@@ -9,7 +9,7 @@ from .features import (CONTACT_NORMAL_NAMES, FEATURE_NAMES, FEATURE_SETS, GRASP_
 from .model import (MODEL_FORMAT, MODEL_VERSION, CrossValidation, SelectionModel, TrainConfig, cross_validate,
                     feature_names_of, load_model, save_model, score, train)
 from .ranking import RANKERS, RankerName, random_ranking, ranking_by_score
-from .trees import TREES_FORMAT, TreeModel, from_sklearn, score_trees
+from .trees import TREES_FORMAT, TreeModel, average_models, from_sklearn, score_trees
 
 __all__ = [
     "CONTACT_NORMAL_NAMES",
@@ -28,6 +28,7 @@ __all__ = [
     "SelectionError",
     "SelectionModel",
     "TREES_FORMAT",
+    "average_models",
     "TrainConfig",
     "TreeModel",
     "brier_score",

@@ -8,14 +8,20 @@ its root. A numerical split sends a sample left when ``x <= threshold`` (scikit-
 finite, so its missing-value branch never applies). The raw score is the baseline plus one leaf value per tree;
 P(good) is the sigmoid of ``a * raw + b`` (the Platt map the file records, (1, 0) when uncalibrated).
 
-Evaluation is one compiled pass over candidates x trees (5,000 candidates of 300 trees of depth <= 8: a few
-milliseconds here; ``stairgrasp bench features`` reports it beside the features).
+Evaluation is one compiled pass over candidates x trees. For it the trees are laid out again once a model
+(``TreeModel.lockstep``): each tree's nodes in breadth-first order with the two children of a node side by side,
+so that a step is ``node = child + (x > threshold)`` without a branch, and a leaf steps to itself (threshold
++inf); eight candidates then walk each tree together for its depth's steps, their loads overlapping (half the
+time of walking one candidate at a time, the same sums in the same order; ``stairgrasp bench features``
+reports it beside the features).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +33,7 @@ from stairgrasp.services.robot_model.threads import split_rows
 
 from .errors import SelectionError
 
-__all__ = ["TREES_FORMAT", "TREES_VERSION", "TreeModel", "from_sklearn", "raw_scores", "score_trees",
+__all__ = ["TREES_FORMAT", "TREES_VERSION", "TreeModel", "average_models", "from_sklearn", "raw_scores", "score_trees",
            "tree_model_from_dict"]
 
 TREES_FORMAT = "stairgrasp.selection.trees"
@@ -86,6 +92,8 @@ class TreeModel:
         if np.any(kids <= np.concatenate([inner, inner])) or np.any(kids >= k) or \
                 np.any((self.roots < 0) | (self.roots >= k)):
             raise SelectionError("tree model children must be later nodes of the arrays, roots within them")
+        if np.bincount(np.concatenate([kids, self.roots]), minlength=k).max() > 1:
+            raise SelectionError("tree model nodes must each have one parent (or be one tree's root)")
         if not (np.isfinite(self.baseline) and all(np.isfinite(v) for v in self.platt)):
             raise SelectionError("tree model baseline and Platt map must be finite")
         object.__setattr__(self, "baseline", float(self.baseline))
@@ -99,6 +107,37 @@ class TreeModel:
     @property
     def n_trees(self) -> int:
         return len(self.roots)
+
+    @functools.cached_property
+    def lockstep(self) -> tuple[np.ndarray, ...]:
+        """The trees laid out for the lockstep pass (module docstring): per new node its feature (0 at a leaf),
+        threshold (+inf at a leaf), first child (itself at a leaf) and value; per tree its root and depth."""
+        n = len(self.feature)
+        feature, threshold = np.zeros(n, np.int32), np.full(n, np.inf)
+        child, value = np.zeros(n, np.int32), np.zeros(n)
+        roots, depths = np.zeros(len(self.roots), np.int32), np.zeros(len(self.roots), np.int32)
+        old_feature, old_left, old_right = self.feature.tolist(), self.left.tolist(), self.right.tolist()
+        free = 0
+        for t, root in enumerate(self.roots.tolist()):
+            roots[t] = free
+            level, placed = [root], free
+            free += 1
+            while level:
+                nxt = []
+                for old in level:  # the nodes of one depth, placed in order at placed, placed + 1, ...
+                    if old_feature[old] < 0:
+                        child[placed], value[placed] = placed, self.value[old]
+                    else:
+                        feature[placed], threshold[placed], child[placed] = old_feature[old], self.threshold[old], free
+                        nxt += (old_left[old], old_right[old])
+                        free += 2
+                    placed += 1
+                if nxt:
+                    depths[t] += 1
+                level = nxt
+        for a in (feature, threshold, child, value, roots, depths):
+            a.setflags(write=False)
+        return feature, threshold, child, value, roots, depths
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data without the checksum."""
@@ -171,6 +210,38 @@ def from_sklearn(clf: Any, feature_names: tuple[str, ...], feature_set: str, pla
                      calibration, metadata)
 
 
+def average_models(models: Sequence[TreeModel], calibration: dict | None = None,
+                   metadata: dict | None = None) -> TreeModel:
+    """The ensemble of tree models whose raw score is the mean of the members' raw scores: their trees side by
+    side, every leaf value and the baseline divided by the number of members; its Platt map the mean of theirs
+    (each member's maps its own raw score, and the mean raw score keeps their scale). Boosters fitted on other
+    data rank with less variance averaged than any one of them does (docs/training.md "The model")."""
+    models = list(models)
+    if len(models) < 2 or not all(isinstance(m, TreeModel) for m in models):
+        raise SelectionError("an ensemble averages two or more tree models")
+    first = models[0]
+    for m in models[1:]:
+        if m.feature_set != first.feature_set or tuple(m.feature_names) != tuple(first.feature_names):
+            raise SelectionError(f"ensemble members must share a feature set: {first.feature_set!r} and "
+                                 f"{m.feature_set!r}")
+    w = 1.0 / len(models)
+    feature, threshold, left, right, value, roots = [], [], [], [], [], []
+    offset = 0
+    for m in models:
+        inner = m.feature >= 0
+        feature.append(m.feature)
+        threshold.append(m.threshold)
+        left.append(np.where(inner, m.left.astype(np.int64) + offset, -1))
+        right.append(np.where(inner, m.right.astype(np.int64) + offset, -1))
+        value.append(m.value * w)
+        roots.append(m.roots.astype(np.int64) + offset)
+        offset += len(m.feature)
+    platt = (float(np.mean([m.platt[0] for m in models])), float(np.mean([m.platt[1] for m in models])))
+    return TreeModel(tuple(first.feature_names), np.concatenate(feature), np.concatenate(threshold),
+                     np.concatenate(left), np.concatenate(right), np.concatenate(value), np.concatenate(roots),
+                     float(np.mean([m.baseline for m in models])), first.feature_set, platt, calibration, metadata)
+
+
 def raw_scores(model: TreeModel, X: np.ndarray) -> np.ndarray:
     """The raw scores (M,) of features X (M, F), the rows split over the kernel threads
     (``robot_model.threads``; each row's sum is the same whatever the split)."""
@@ -178,8 +249,7 @@ def raw_scores(model: TreeModel, X: np.ndarray) -> np.ndarray:
     out = np.full(len(X), model.baseline)
 
     def run(lo: int, hi: int) -> np.ndarray:
-        _ensemble_pass(X[lo:hi], model.feature, model.threshold, model.left, model.right, model.value, model.roots,
-                       out[lo:hi])
+        _lockstep_pass(X[lo:hi], *model.lockstep, out[lo:hi])
         return out[lo:hi]
 
     split_rows(len(X), run)
@@ -196,17 +266,27 @@ def score_trees(model: TreeModel, X: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _ensemble_pass(X: np.ndarray, feature: np.ndarray, threshold: np.ndarray, left: np.ndarray, right: np.ndarray,
-                   value: np.ndarray, roots: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover (compiled)
-    """``out[i] += sum over trees of the leaf value`` that row i of X reaches."""
-    for i in range(X.shape[0]):
-        s = 0.0
+def _lockstep_pass(X: np.ndarray, feature: np.ndarray, threshold: np.ndarray, child: np.ndarray, value: np.ndarray,
+                   roots: np.ndarray, depths: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """``out[i] += sum over trees of the leaf value`` that row i of X reaches, on ``TreeModel.lockstep``'s layout,
+    eight rows at a time (module docstring)."""
+    rows = X.shape[0]
+    node = np.zeros(8, np.int64)
+    acc = np.zeros(8)
+    for i0 in range(0, rows, 8):
+        b = min(8, rows - i0)
+        acc[:] = 0.0
         for r in range(roots.shape[0]):
-            node = roots[r]
-            while feature[node] >= 0:
-                node = left[node] if X[i, feature[node]] <= threshold[node] else right[node]
-            s += value[node]
-        out[i] += s
+            for k in range(b):
+                node[k] = roots[r]
+            for _ in range(depths[r]):
+                for k in range(b):
+                    nd = node[k]
+                    node[k] = child[nd] + (X[i0 + k, feature[nd]] > threshold[nd])
+            for k in range(b):
+                acc[k] += value[node[k]]
+        for k in range(b):
+            out[i0 + k] += acc[k]
 
 
 def tree_digest(content: dict[str, Any]) -> str:
