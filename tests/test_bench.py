@@ -181,10 +181,20 @@ def test_strategies_end_to_end(tmp_path: Path) -> None:
 
 
 def test_orthogonal_end_to_end(tmp_path: Path) -> None:
-    result = _run("orthogonal", tmp_path, trials=1, seed=5)
-    assert [r["strategy"] for r in result["records"]] == ["orthogonal", "componentwise"]
-    assert set(result["per_object"]) == {"orthogonal", "componentwise"}
-    assert "| 17 tri-corner wood |" in result["markdown"]
+    """Seed 002's planners (the suite's default) and, with ``--planners``, the server's default strategy on the
+    same scenes: seed 002's objects are ones the project never trained on."""
+    from stairgrasp.clients.bench.orthogonal import OPTIONS, _planners
+
+    assert [o.default for o in OPTIONS if o.flag == "--planners"] == ["orthogonal,componentwise"]
+    result = _run("orthogonal", tmp_path, trials=1, seed=5,
+                  params=(("planners", "orthogonal,componentwise,comparative"),))
+    assert [r["strategy"] for r in result["records"]] == ["orthogonal", "componentwise", "comparative"]
+    assert set(result["per_object"]) == {"orthogonal", "componentwise", "comparative"}
+    assert len({r["world_seed"] for r in result["records"]}) == 1  # one scene for every planner
+    assert "| 17 tri-corner wood |" in result["markdown"] and "comparative: seed's test" in result["markdown"]
+    for bad in ("orthogonal,orthogonal", "gpd", ""):
+        with pytest.raises(ValueError, match="--planners"):
+            _planners(bad)
 
 
 def test_selection_cv_end_to_end(tmp_path: Path) -> None:

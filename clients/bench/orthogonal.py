@@ -15,14 +15,18 @@ from typing import Any
 
 from stairgrasp.adapters.stair2.trials import TrialConfig
 
-from .common import BenchOptions
+from .common import BenchOptions, SuiteOption
 from ..catalogue import ORTHOGONAL_OBJECTS, orthogonal_scene
 from .report import base_result, group_rates, pct, write_outputs
 from .runner import Trial, run_trials, trial_seed
 
-__all__ = ["run", "PLANNERS", "SEED_002", "SEED_TEST", "OUR_TEST"]
+__all__ = ["run", "OPTIONS", "PLANNERS", "SEED_002", "SEED_TEST", "OUR_TEST"]
 
 PLANNERS = ("orthogonal", "componentwise")
+STRATEGIES = ("orthogonal", "componentwise", "comparative", "random")  # what --planners may name
+OPTIONS = (SuiteOption("--planners", str, ",".join(PLANNERS),
+                       "the search strategies run on seed 002's objects, comma-separated (orthogonal, componentwise, "
+                       "comparative: the server's default, random); each on the same scenes and seeds"),)
 ORIENTATIONS, REPEATS = 5, 2  # seed 002 section II-C: "tested twice at five randomly selected orientations"
 SEED_TEST = TrialConfig(test="raise_lower")  # the suite's criterion (seed 002 section II-C step 8)
 OUR_TEST = TrialConfig()  # lift 15 cm, hold, shake: beside it, on the same executed plan
@@ -47,9 +51,17 @@ def _second_rates(records: list[dict[str, Any]]) -> tuple[float | None, dict[str
     return sum(bool(s.get("held")) for s in second) / len(records), fails
 
 
+def _planners(value: str) -> tuple[str, ...]:
+    planners = tuple(p.strip() for p in str(value).split(","))
+    if not planners or any(p not in STRATEGIES for p in planners) or len(set(planners)) != len(planners):
+        raise ValueError(f"--planners must name distinct strategies of {', '.join(STRATEGIES)}, got {value!r}")
+    return planners
+
+
 def run(options: BenchOptions) -> dict[str, Any]:
     from stairgrasp.adapters.stair2.scene import scene_from_dict
 
+    planners = _planners(options.param("planners"))
     n = options.trials or len(ORTHOGONAL_OBJECTS) * ORIENTATIONS * REPEATS  # trials a planner
     docs: dict[int, list[dict[str, Any]]] = {}
     trials = []
@@ -62,36 +74,36 @@ def run(options: BenchOptions) -> dict[str, Any]:
         o = (rep // REPEATS) % ORIENTATIONS
         _, ws, rs = trial_seed(options.seed, "orthogonal", t)
         scene = scene_from_dict(docs[j][o])
-        for k, planner in enumerate(PLANNERS):
-            trials.append(Trial(t * len(PLANNERS) + k, scene, ws, rs, strategy=planner,
+        for k, planner in enumerate(planners):
+            trials.append(Trial(t * len(planners) + k, scene, ws, rs, strategy=planner,
                                 tags=(("planner", planner), ("object", cls.name), ("orientation", str(o)))))
     records = run_trials(trials, options.jobs, options.robot, options.selection_model,
                          rehearse=options.rehearse, label="orthogonal", trial=SEED_TEST, second_trial=OUR_TEST,
                          config=options.config)
-    by_planner = {pl: [r for r in records if r["strategy"] == pl] for pl in PLANNERS}
+    by_planner = {pl: [r for r in records if r["strategy"] == pl] for pl in planners}
     per_planner = group_rates(records, "planner")
-    per_object = {pl: group_rates(by_planner[pl], "object") for pl in PLANNERS}
+    per_object = {pl: group_rates(by_planner[pl], "object") for pl in planners}
     ours_fails = {}
-    for pl in PLANNERS:  # today's lift and shake on the same executed plans, beside the seed's test
+    for pl in planners:  # today's lift and shake on the same executed plans, beside the seed's test
         per_planner[pl]["lift_shake_rate"], ours_fails[pl] = _second_rates(by_planner[pl])
         for name, g in per_object[pl].items():
             g["lift_shake_rate"] = _second_rates([r for r in by_planner[pl] if r["tags"]["object"] == name])[0]
-    rows = ["| object | " + " | ".join(f"{pl}: seed's test | {pl}: lift & shake | seed 002 {pl}" for pl in PLANNERS)
-            + " |", "|---|" + "---|---|---|" * len(PLANNERS)]
+    rows = ["| object | " + " | ".join(f"{pl}: seed's test | {pl}: lift & shake | seed 002 {pl}" for pl in planners)
+            + " |", "|---|" + "---|---|---|" * len(planners)]
     for j, cls in enumerate(ORTHOGONAL_OBJECTS):
         cells = []
-        for pl in PLANNERS:
+        for pl in planners:
             g = per_object[pl].get(cls.name)
             default = "100%" if pl == "orthogonal" else "~100%"
             cells += ([f"{pct(g['success_rate'])} of {g['trials']}", pct(g["lift_shake_rate"])] if g else ["-", "-"])
-            cells.append(SEED_002[pl].get(j + 1, default))
+            cells.append(SEED_002[pl].get(j + 1, default) if pl in SEED_002 else "-")
         rows.append(f"| {cls.name} | " + " | ".join(cells) + " |")
     rows.append("| **all** | " + " | ".join(f"{pct(per_planner[pl]['success_rate'])} | "
-                                             f"{pct(per_planner[pl]['lift_shake_rate'])} | {SEED_OVERALL[pl]}"
-                                             for pl in PLANNERS) + " |")
+                                             f"{pct(per_planner[pl]['lift_shake_rate'])} | {SEED_OVERALL.get(pl, '-')}"
+                                             for pl in planners) + " |")
     rows.append("| chosen grasp holds (fast trial, seed's test) | " + " | ".join(
-        f"{pct(per_planner[pl]['fast_held_rate'])} | - | -" for pl in PLANNERS) + " |")
-    fails = {pl: per_planner[pl]["failures"] for pl in PLANNERS}
+        f"{pct(per_planner[pl]['fast_held_rate'])} | - | -" for pl in planners) + " |")
+    fails = {pl: per_planner[pl]["failures"] for pl in planners}
     result = base_result(records, len(records))
     result["criterion"] = SEED_TEST.test
     result["lift_shake_rate"] = _second_rates(records)[0]
@@ -108,8 +120,8 @@ def run(options: BenchOptions) -> dict[str, Any]:
           f"{fails}; lift & shake: {ours_fails}.\nGoal: componentwise >= 95% including the U and tri-corner "
           "shapes.\n")
     result.update(per_object=per_object, per_class=per_object, per_planner=per_planner, records=records,
-                  markdown=md, strategy="orthogonal+componentwise")
+                  markdown=md, strategy="+".join(planners))
     write_outputs(options, result, {c.name: {} for c in ORTHOGONAL_OBJECTS},
                   "seed 002 objects: held (seed's test) by planner",
-                  series={pl: {o: g["success_rate"] for o, g in per_object[pl].items()} for pl in PLANNERS})
+                  series={pl: {o: g["success_rate"] for o, g in per_object[pl].items()} for pl in planners})
     return result
