@@ -207,7 +207,7 @@ def test_the_ranker_ensemble_is_judged_on_the_held_out_scenes_and_names_its_memb
     y = ((np.abs(X[:, 0]) < 0.7) & (X[:, 3] > -0.2)).astype(int)
     held = RankingSet(X, y, y, np.repeat(np.arange(60), 10), np.array(["box"] * len(y)), names, "rank")
     evaluation = {"holdout": {}}
-    both = _ensemble(fitted, [_ensemble_member(member, tmp_path)], held, evaluation, "robust")
+    both = _ensemble(fitted, [_ensemble_member(member)], held, evaluation, "robust")
     assert both.n_trees == 40 and evaluation["holdout"]["ensemble"]["held"]["top1"] > 0.9
     files = [m.get("file") for m in both.metadata["members"]]
     assert files == ["fitted here", "member.json"] and both.metadata["members"][1]["rebuild"] == "cmd"

@@ -53,7 +53,7 @@ def _second_rates(records: list[dict[str, Any]]) -> tuple[float | None, dict[str
 
 def _planners(value: str) -> tuple[str, ...]:
     planners = tuple(p.strip() for p in str(value).split(","))
-    if not planners or any(p not in STRATEGIES for p in planners) or len(set(planners)) != len(planners):
+    if any(p not in STRATEGIES for p in planners) or len(set(planners)) != len(planners):
         raise ValueError(f"--planners must name distinct strategies of {', '.join(STRATEGIES)}, got {value!r}")
     return planners
 

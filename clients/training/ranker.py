@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import multiprocessing
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from collections.abc import Sequence
 from typing import Any, TextIO
@@ -308,7 +308,7 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
     were made. Returns (the file, the evaluation)."""
     from stairgrasp.services.selection import TrainConfig, feature_names_of, save_model, train
 
-    members = [_ensemble_member(Path(p), data_dir) for p in ensemble_with]
+    members = [_ensemble_member(Path(p)) for p in ensemble_with]
     data = load_ranking_set(data_dir, jobs=jobs)
     fit_set, held_set, cut = split_scenes(data, holdout_share, folds)
     evaluation = evaluate_rankings(fit_set, config, seed, folds, held_set) if evaluate else {}
@@ -352,7 +352,7 @@ def _rebuild(data: RankingSet) -> str:
             "stairgrasp train ranker --data DIR --jobs 2")
 
 
-def _ensemble_member(path: Path, data_dir: Path | Sequence[Path]) -> tuple[Any, dict[str, Any]]:
+def _ensemble_member(path: Path) -> tuple[Any, dict[str, Any]]:
     """A tree model file to average with (``train_ranker``'s ``ensemble_with``) and what its metadata says of it."""
     import json
 
@@ -387,8 +387,7 @@ def _ensemble(model: Any, members: list[tuple[Any, dict[str, Any]]], held_set: R
             "held": ranking_metrics(p, held_set.held, held_set.scene),
             label: ranking_metrics(p, held_set.label(label), held_set.scene),
             "per_class_top1": _per_class(p, held_set)}
-        meta["evaluation"] = _compact(evaluation)
-        ensemble = average_models([model, *[m[0] for m in members]], model.calibration, meta)
+        ensemble = replace(ensemble, metadata={**meta, "evaluation": _compact(evaluation)})
     return ensemble
 
 
