@@ -36,13 +36,21 @@ def resolve_target(scene: p.Scene, target: p.Target) -> int | None:
 
 
 def proposal_segment(scene: p.Scene, target: p.Target) -> int:
-    """The segment a seed 002 proposal plans on: the one the target names, else the segment of the best grasp
-    point, else the largest. Raises ``no_grasp_points`` when the scene has no object segment."""
+    """The segment a seed 002 proposal plans on: the one the target names, else the largest that holds a grasp
+    point, else the largest. Raises ``no_grasp_points`` when the scene has no object segment.
+
+    The largest, not the one of the best grasp point: the seed's planners take an object's principal axes, and
+    perception's split stage cuts a plush toy's limbs or a slingshot's fork off as segments of their own, on
+    which the grasp-point classifier's best point often lies (bench orthogonal: the plush man planned on a
+    41-point hand, docs/architecture.md "Seed 002's planners")."""
     segment = resolve_target(scene, target)
     if segment is not None:
         return segment
-    if scene.grasp_segments.shape[0] and int(scene.grasp_segments[0]) >= 0:
-        return int(scene.grasp_segments[0])
+    with_points = {int(g) for g in np.asarray(scene.grasp_segments) if int(g) >= 0}
+    if with_points and scene.segments:
+        sized = [s for s in scene.segments if s.id in with_points]
+        if sized:
+            return max(sized, key=lambda s: s.n_points).id
     if scene.segments:
         return max(scene.segments, key=lambda s: s.n_points).id
     raise p.ProtocolError(p.ErrorCode.NO_GRASP_POINTS, "the scene has no object segment", stage="propose")

@@ -27,6 +27,7 @@ from stairgrasp.services.search import (
     line_models,
     orthogonal_grasps,
     principal_axes,
+    slide_targets,
     propose,
     stack_poses,
     yaw_pitch,
@@ -594,6 +595,86 @@ def test_proposals_go_through_the_search_funnel(wam, wam_box, strategy: str) -> 
         np.testing.assert_allclose(c.q_hand, hand.joint_values(c.spread, c.opening))
     again = propose(box, obstacle, wam, strategy, seed=2)
     assert candidate_keys(again.result.candidates) == candidate_keys(r.candidates)
+
+
+def test_a_target_slides_along_its_hand_y_within_the_object() -> None:
+    """``slide_targets``: the same palm orientation, the midpoint moved along the palm's y by 1, -1, 2, -2, ...
+    steps while it stays inside the object's extent along y; the palm at Algorithm 1's distance over the points
+    near it; none with ``slide_steps`` 0."""
+    rng = np.random.default_rng(5)
+    support = (np.array([0.0, 0.0, 1.0]), 0.75)
+    config = OrthogonalConfig(axis_orders=((0, 2, 1),))  # top-down, hand Y along the bar
+    for length, offsets in ((0.30, [0.025, -0.025, 0.05, -0.05, 0.075, -0.075]), (0.10, [0.025, -0.025])):
+        bar = box_surface(rng, (0.55, 0.0, 0.77), (length, 0.07, 0.04))
+        target = orthogonal_grasps(bar, GEOM, config, support)[0]
+        T0 = target.T_world_palm
+        assert T0[2, 2] < -0.99 and abs(T0[0, 1]) > 0.99  # out down, hand Y along the bar (x)
+        slid = slide_targets(bar, target, config, support)
+        assert [round(t.slide, 6) for t in slid] == offsets
+        for t in slid:
+            np.testing.assert_allclose(t.T_world_palm[:3, :3], T0[:3, :3])
+            np.testing.assert_allclose(t.midpoint_world, target.midpoint_world + t.slide * T0[:3, 1], atol=1e-12)
+            np.testing.assert_allclose(t.T_world_palm[:3, 3], t.midpoint_world - t.palmar_distance * T0[:3, 2])
+            assert t.palmar_distance == pytest.approx(target.palmar_distance, abs=1e-3)  # a bar of one height
+            assert (t.axis_order, t.approach_sign) == (target.axis_order, target.approach_sign)
+    assert slide_targets(bar, target, OrthogonalConfig(axis_orders=((0, 2, 1),), slide_steps=0), support) == []
+    with pytest.raises(SearchError, match="slide"):
+        OrthogonalConfig(slide_step=0.0)
+
+
+def test_a_proposal_slides_a_blocked_target_along_the_object(wam) -> None:
+    """Something above a bar's middle blocks the arm at the seed's midpoint: the target slid along the bar gets
+    candidates (listed after it, each candidate at its own slid pose), where the seed's rule alone gets none;
+    every slid target tried is listed, as the funnel counts it."""
+    rng = np.random.default_rng(13)
+    table_z = 0.75
+    cloud = np.c_[rng.uniform(0.3, 1.0, 6000), rng.uniform(-0.5, 0.5, 6000), np.full(6000, table_z)]
+    cloud = cloud[~np.all(np.abs(cloud[:, :2] - [0.55, 0.0]) < [0.15, 0.035], axis=1)]
+    bar = box_surface(rng, (0.55, 0.0, 0.77), (0.30, 0.07, 0.04))
+    lamp = box_surface(rng, (0.55, 0.0, 0.90), (0.04, 0.04, 0.04))  # hanging over the bar's middle
+    obstacle = obstacle_from_points(np.vstack((cloud, bar, lamp)), 0.01)
+    support = (np.array([0.0, 0.0, 1.0]), table_z)
+    top_down = ((0, 2, 1),)
+    seed_rule = propose(bar, obstacle, wam, "orthogonal", orthogonal=OrthogonalConfig(axis_orders=top_down,
+                                                                                     slide_steps=0), support=support)
+    assert len(seed_rule.targets) == 1 and not seed_rule.result.candidates
+    assert seed_rule.result.funnel.arm_in_collision > 0
+    slid = propose(bar, obstacle, wam, "orthogonal", orthogonal=OrthogonalConfig(axis_orders=top_down),
+                   support=support)
+    r = slid.result
+    assert r.candidates and r.funnel.targets == len(slid.targets) > 1
+    assert slid.targets[0].slide == 0.0 and all(t.slide != 0.0 for t in slid.targets[1:])
+    for c in r.candidates:
+        t = slid.targets[c.point_index]
+        assert t.slide != 0.0
+        assert np.linalg.norm(c.T_world_palm[:3, 3] + c.standoff * c.T_world_palm[:3, 2] - t.T_world_palm[:3, 3]) <= 1e-3
+        assert abs(c.T_world_palm[0, 3] - 0.55) >= 0.04  # clear of what hangs over the middle
+    assert [c.point_index for c in r.candidates] == sorted(c.point_index for c in r.candidates)
+
+
+def test_a_proposal_plans_on_the_largest_segment_that_holds_a_grasp_point() -> None:
+    """``targets.proposal_segment``: the named segment, else the largest with a grasp point (not the segment of
+    the best one: the split stage cuts limbs off as small segments of their own), else the largest."""
+    from stairgrasp import protocol as p
+    from stairgrasp.services.targets import proposal_segment
+
+    sizes = {0: 40, 1: 500, 2: 200, 3: 900}  # 3: the largest, without a grasp point
+    labels = np.concatenate([np.full(n, i, np.int32) for i, n in sizes.items()])
+    pts = np.random.default_rng(0).uniform(0.4, 0.6, (len(labels), 3)).astype(np.float32)
+
+    def scene(grasp_segments: list[int]) -> p.Scene:
+        k = len(grasp_segments)
+        return p.Scene(cloud=p.PointCloud(points=pts), labels=labels, plane=None,
+                       segments=[p.Segment(id=i, n_points=n, centroid=(0.5, 0.0, 0.8), extent=(0.1, 0.05, 0.02),
+                                           axes=((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0))) for i, n in sizes.items()],
+                       grasp_points=np.zeros((k, 3), np.float32), grasp_scores=np.linspace(1, 0, k, dtype=np.float32),
+                       grasp_segments=np.asarray(grasp_segments, np.int32))
+
+    anything = p.Target()
+    assert proposal_segment(scene([0, 2, 1, 0]), anything) == 1  # the best point lies on the 40-point piece
+    assert proposal_segment(scene([0, 2]), anything) == 2
+    assert proposal_segment(scene([]), anything) == 3
+    assert proposal_segment(scene([0, 2, 1]), p.Target(kind="object", segment_id=0)) == 0
 
 
 def test_proposals_refuse_what_they_cannot_plan_on(wam, wam_box) -> None:

@@ -15,7 +15,7 @@ from stairgrasp.services.search.directions import approach_direction, azimuth, y
 from stairgrasp.services.search.errors import SearchError
 from stairgrasp.services.search.expand import expand
 from stairgrasp.services.search.orthogonal import (OrthogonalConfig, PalmTarget, PrincipalAxes, orthogonal_grasps,
-                                                   principal_axes, stack_poses)
+                                                   principal_axes, slide_targets, stack_poses)
 from stairgrasp.services.search.pose import configure_poses
 from stairgrasp.services.search.propose import PROPOSAL_STRATEGIES, Proposal, ProposalStrategy, propose
 from stairgrasp.services.search.result import SearchResult
@@ -51,6 +51,7 @@ __all__ = [
     "line_models",
     "orthogonal_grasps",
     "principal_axes",
+    "slide_targets",
     "propose",
     "self_tuning_spectral",
     "stack_poses",

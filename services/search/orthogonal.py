@@ -21,6 +21,11 @@ along Y while approaching along a3; the closing direction across a3 while approa
 three permutations. Each order is tried with both approach signs, the one from the robot's side first; an
 approach from below the table (out pointing up by more than ``max_out_up``) or from the far side (out pointing
 back at the robot, not from above) is discarded. The caller runs IK on the list in order until one succeeds.
+
+Sliding (ours, ``slide_targets``): when a target gives no feasible hand configuration at the midpoint (the hand
+does not fit there: a limb across the closing direction, the fork of a Y), the same target slid along the hand
+Y axis, in steps of ``slide_step`` either way within the object's extent along it, is tried before the next
+axis order (docs/architecture.md "Seed 002's planners").
 """
 
 from __future__ import annotations
@@ -34,7 +39,8 @@ from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 
 from .errors import SearchError
 
-__all__ = ["OrthogonalConfig", "PalmTarget", "PrincipalAxes", "orthogonal_grasps", "principal_axes", "stack_poses"]
+__all__ = ["OrthogonalConfig", "PalmTarget", "PrincipalAxes", "orthogonal_grasps", "principal_axes", "slide_targets",
+           "stack_poses"]
 
 _DEFAULT_ORDERS = ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
 
@@ -59,6 +65,10 @@ class OrthogonalConfig:
             each a column of ``column_layers`` points): a single view sees an object's top and near side only,
             and the axes of those alone tilt towards the camera (docs/architecture.md "Seed 002's planners").
             ``column_layers`` 0: the seed's rule on the points as seen.
+        slide_step, slide_steps: a target without a feasible configuration is slid along its hand Y axis by
+            ``slide_step`` [m] times 1, -1, 2, -2, ... ``slide_steps`` (``slide_targets``; 0: the seed's midpoint
+            only); its palmar distance is then Algorithm 1's over the points within ``slide_band`` [m] of the
+            slid midpoint along Y.
     """
 
     axis_orders: tuple[tuple[int, int, int], ...] = _DEFAULT_ORDERS
@@ -69,8 +79,15 @@ class OrthogonalConfig:
     min_points: int = 3
     column_cell: float = 0.005
     column_layers: int = 8
+    slide_step: float = 0.025
+    slide_steps: int = 3
+    slide_band: float = 0.04
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.slide_step) and self.slide_step > 0.0 and 0 <= self.slide_steps <= 16
+                and np.isfinite(self.slide_band) and self.slide_band > 0.0):
+            raise SearchError(f"slide_step and slide_band must be positive lengths [m] and slide_steps in [0, 16], "
+                              f"got {self.slide_step}, {self.slide_band}, {self.slide_steps}")
         if not (np.isfinite(self.column_cell) and self.column_cell > 0.0) or not 0 <= self.column_layers <= 64:
             raise SearchError(f"column_cell must be a positive length [m] and column_layers in [0, 64], got "
                               f"{self.column_cell}, {self.column_layers}")
@@ -108,6 +125,9 @@ class PalmTarget:
         axis_order: (hand-Y axis, approach axis, closing axis), 0-based principal-axis indices.
         approach_sign: +1 if out = +a_approach, -1 if out = -a_approach.
         palmar_distance: palm distance from the midpoint along out [m] (seed 002 Algorithm 1 plus standoff).
+        midpoint_world: (3,) the point the palm faces [m]: the points' centroid, moved by ``slide`` along the
+            palm's y for a slid target.
+        slide: how far the target was slid along its hand Y axis [m] (0: the seed's midpoint).
     """
 
     T_world_palm: np.ndarray
@@ -115,6 +135,7 @@ class PalmTarget:
     approach_sign: int
     palmar_distance: float
     midpoint_world: np.ndarray = field(repr=False)
+    slide: float = 0.0
 
     def __post_init__(self) -> None:
         for label in ("T_world_palm", "midpoint_world"):
@@ -222,6 +243,36 @@ def orthogonal_grasps(
             targets.append(PalmTarget(T_world_palm=T, axis_order=tuple(order), approach_sign=sign,
                                       palmar_distance=distance, midpoint_world=mid))
     return targets
+
+
+def slide_targets(points_world: np.ndarray, target: PalmTarget, config: OrthogonalConfig = OrthogonalConfig(),
+                  support: tuple[np.ndarray, float] | None = None) -> list[PalmTarget]:
+    """``target`` slid along its hand Y axis (the palm's y), nearest first: offsets ``slide_step`` x 1, -1, 2, -2,
+    ... ``slide_steps``, kept while the slid midpoint lies inside the points' extent along y by at least half a
+    step; each faces the same way, its palm at Algorithm 1's distance over the (completed) points within
+    ``slide_band`` of it along y, plus ``config.standoff``. Empty with ``slide_steps`` 0."""
+    p = complete_to_support(np.asarray(points_world, dtype=float), support, config.column_cell, config.column_layers)
+    T0 = np.asarray(target.T_world_palm)
+    y, out = T0[:3, 1], T0[:3, 2]
+    mid = np.asarray(target.midpoint_world) - target.slide * y
+    along = (p - mid) @ y
+    lo, hi = float(along.min()), float(along.max())
+    slid: list[PalmTarget] = []
+    for k in range(1, config.slide_steps + 1):
+        for sign in (1, -1):
+            offset = sign * k * config.slide_step
+            if not lo + 0.5 * config.slide_step <= offset <= hi - 0.5 * config.slide_step:
+                continue
+            near = p[np.abs(along - offset) <= config.slide_band]
+            if len(near) < config.min_points:
+                continue
+            m = mid + offset * y
+            distance = float(np.max((near - m) @ -out)) + config.standoff
+            T = T0.copy()
+            T[:3, 3] = m - distance * out
+            slid.append(PalmTarget(T_world_palm=T, axis_order=target.axis_order, approach_sign=target.approach_sign,
+                                   palmar_distance=distance, midpoint_world=m, slide=offset))
+    return slid
 
 
 def stack_poses(targets: list[PalmTarget]) -> np.ndarray:

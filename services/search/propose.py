@@ -8,23 +8,27 @@ search's funnel.
 
 The poses then go through ``configure_poses`` (IK, the wrist roll onto the closing axis, the arm check, the
 smallest collision-free opening per spread), so a proposal's candidates are feasible by the same rules as
-``expand``'s and come in the strategy's order of preference. Seeded and deterministic.
+``expand``'s and come in the strategy's order of preference. A target without a feasible configuration that
+comes before the first one with one is slid along its hand Y axis (``orthogonal.slide_targets``); its slid
+versions follow it in the list (every one tried, as the funnel counts them), the first target whose slides give
+candidates ending the sliding. Seeded and deterministic.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Literal
 
 import numpy as np
 
 from stairgrasp.services.robot_model import Obstacle, RobotModel
+from stairgrasp.services.robot_model.candidate import Candidate, Funnel
 from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 
 from .componentwise import Component, ComponentwiseConfig, componentwise_grasps
 from .config import SearchConfig
 from .errors import SearchError
-from .orthogonal import OrthogonalConfig, PalmTarget, orthogonal_grasps, stack_poses
+from .orthogonal import OrthogonalConfig, PalmTarget, orthogonal_grasps, slide_targets, stack_poses
 from .pose import configure_poses
 from .result import SearchResult
 from .support import FingertipSupport
@@ -93,4 +97,46 @@ def propose(points_world: np.ndarray, obstacle: Obstacle, model: RobotModel, str
                                                   seed=seed, support=support)
     result = configure_poses(stack_poses(targets), obstacle, model, config, object_points=points_world,
                              support=fingertips)
+    if ortho.slide_steps:
+        planned_on = points_world if component is None else component.points
+        targets, result = _with_slides(targets, result, planned_on, obstacle, model, config, ortho, support,
+                                       points_world, fingertips)
     return Proposal(targets=tuple(targets), component=component, result=result)
+
+
+def _with_slides(targets: list[PalmTarget], result: SearchResult, planned_on: np.ndarray, obstacle: Obstacle,
+                 model: RobotModel, config: SearchConfig, ortho: OrthogonalConfig,
+                 support: tuple[np.ndarray, float] | None, object_points: np.ndarray,
+                 fingertips: FingertipSupport | None) -> tuple[list[PalmTarget], SearchResult]:
+    """The targets with the slid versions of those without candidates before the first with some (module
+    docstring), and the result with the candidates re-indexed onto the new list; the funnel counts both passes."""
+    feasible = {c.point_index for c in result.candidates}
+    first = min(feasible) if feasible else len(targets)
+    out: list[PalmTarget] = []
+    index: dict[int, int] = {}
+    extra: list[Candidate] = []
+    funnel = result.funnel
+    found = False
+    for i, t in enumerate(targets):
+        index[i] = len(out)
+        out.append(t)
+        if i >= first or found:
+            continue
+        slid = slide_targets(planned_on, t, ortho, support)
+        if not slid:
+            continue
+        more = configure_poses(stack_poses(slid), obstacle, model, config, object_points=object_points,
+                               support=fingertips)
+        funnel = _add(funnel, more.funnel)
+        base = len(out)
+        out.extend(slid)  # every target tried is listed, as the funnel counts it
+        extra.extend(replace(c, point_index=base + c.point_index) for c in more.candidates)
+        found = bool(more.candidates)
+    cands = tuple(replace(c, point_index=index[c.point_index]) for c in result.candidates)
+    merged = tuple(sorted(extra + list(cands), key=lambda c: c.point_index))
+    return out, replace(result, candidates=merged, funnel=funnel)
+
+
+def _add(a: Funnel, b: Funnel) -> Funnel:
+    """Two funnels' counts and times summed."""
+    return replace(a, **{f.name: getattr(a, f.name) + getattr(b, f.name) for f in fields(a)})
