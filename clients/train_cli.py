@@ -82,7 +82,7 @@ def _cmd_ranker(args: argparse.Namespace) -> int:
         raise SystemExit("stairgrasp train ranker: --data DIR is required (the shards of 'stairgrasp train data')")
     out = Path(args.out) if args.out else SHIPPED_MODEL_PATH
     try:
-        config = RankerConfig(label=args.label)
+        config = RankerConfig(label=args.label, max_iter=args.trees, learning_rate=args.learning_rate)
         path, _ = train_ranker([Path(d) for d in args.data.split(",")], out, seed=args.seed, jobs=args.jobs, config=config,
                                report=sys.stdout, seed_model=out.with_name("seed.json") if not args.out else None,
                                records=Path(args.from_records) if args.from_records else None,
@@ -118,6 +118,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "ranker: the shipped ranking model (gradient-boosted trees as JSON) from --data DIR")
     p.add_argument("--label", choices=["held", "robust"], default="robust",
                    help="ranker: learn 'held' (at the hand's pad friction) or 'robust' (held at it and at 0.5)")
+    p.add_argument("--trees", type=int, default=200, metavar="N",
+                   help="ranker: boosting rounds, one tree each (default 200; an ensemble's members share the "
+                        "scoring budget: 5,000 candidates in <= 20 ms takes about 400 trees here)")
+    p.add_argument("--learning-rate", type=float, default=0.05, metavar="LR",
+                   help="ranker: the boosting's shrinkage in (0, 1] (default 0.05; fewer trees want a larger one)")
     p.add_argument("--first", type=int, default=0, metavar="I",
                    help="data: the first scene index (shards of a run can be made in parts)")
     p.add_argument("--out", metavar="FILE", help="where to write the model (default: the shipped file)")

@@ -106,6 +106,17 @@ def test_the_bulky_classes_add_solids_within_their_ranges_and_are_their_own_conf
         RankingDataConfig(classes="bench")
 
 
+def test_the_rebuild_command_names_the_fits_settings_that_differ_from_the_defaults() -> None:
+    from stairgrasp.clients.training.ranker import RankerConfig, RankingSet, _rebuild
+
+    data = RankingSet(np.zeros((0, 1)), np.zeros(0), np.zeros(0), np.zeros(0, int), np.zeros(0, str), ("a",), "rank",
+                      [{"seed": 1, "config": {"classes": "bulky"}}] * 3)
+    assert _rebuild(data).endswith("--scenes 3 --seed 1 --classes bulky && stairgrasp train ranker --data DIR --jobs 2")
+    assert _rebuild(data, RankerConfig(max_iter=100, learning_rate=0.1)).endswith(
+        "train ranker --data DIR --jobs 2 --trees 100 --learning-rate 0.1")
+    assert _rebuild(data, RankerConfig(label="held")).endswith("--jobs 2 --label held")
+
+
 def test_ranking_metrics_judge_per_scene() -> None:
     from stairgrasp.clients.training.ranker import ranking_metrics
 
@@ -135,6 +146,10 @@ def test_train_data_and_ranker_from_the_command_line(shards, tmp_path) -> None:
                           "--out", str(tmp_path / "m.json")], capture_output=True, text=True, timeout=600)
     assert run.returncode != 0 and "stairgrasp train ranker:" in run.stderr and "Traceback" not in run.stderr
     assert not (tmp_path / "m.json").exists()
+    run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "ranker", "--data", str(shards[0]),
+                          "--out", str(tmp_path / "m.json"), "--trees", "0"], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode != 0 and "max_iter >= 1" in run.stderr and "Traceback" not in run.stderr
     run = subprocess.run([sys.executable, "-m", "stairgrasp.clients.cli", "train", "data", "--out", str(out),
                           "--scenes", "1", "--guide", str(tmp_path / "no_model.json")],
                          capture_output=True, text=True, timeout=600)

@@ -321,7 +321,7 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
                        "holdout_from_scene": int(cut), "holdout_scenes": int(len(np.unique(held_set.scene)))},
         "config": asdict(config),
         "evaluation": _compact(evaluation),
-        "rebuild": _rebuild(data),
+        "rebuild": _rebuild(data, config),
     }
     if records is not None:
         fit_set, meta["records"] = _with_records(fit_set, records, records_weight)
@@ -343,13 +343,19 @@ def train_ranker(data_dir: Path | Sequence[Path], out: Path, seed: int = 0, jobs
     return out, evaluation
 
 
-def _rebuild(data: RankingSet) -> str:
-    """The commands that make ``data`` and fit the model on it (of several folders, the first's)."""
+def _rebuild(data: RankingSet, ranker: RankerConfig = RankerConfig()) -> str:
+    """The commands that make ``data`` and fit the model on it with ``ranker``'s settings (of several folders,
+    the first's)."""
     config = (data.summaries[0].get("config") or {}) if data.summaries else {}
     seed = data.summaries[0].get("seed", 0) if data.summaries else 0
     extra = f" --classes {config['classes']}" if config.get("classes", "broad") != "broad" else ""
+    default = RankerConfig()
+    fit = "".join([f" --label {ranker.label}" if ranker.label != default.label else "",
+                   f" --trees {ranker.max_iter}" if ranker.max_iter != default.max_iter else "",
+                   f" --learning-rate {ranker.learning_rate:g}" if ranker.learning_rate != default.learning_rate
+                   else ""])
     return (f"stairgrasp train data --out DIR --jobs 2 --scenes {len(data.summaries)} --seed {seed}{extra} && "
-            "stairgrasp train ranker --data DIR --jobs 2")
+            f"stairgrasp train ranker --data DIR --jobs 2{fit}")
 
 
 def _ensemble_member(path: Path) -> tuple[Any, dict[str, Any]]:
