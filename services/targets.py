@@ -46,11 +46,8 @@ def proposal_segment(scene: p.Scene, target: p.Target) -> int:
     segment = resolve_target(scene, target)
     if segment is not None:
         return segment
-    with_points = {int(g) for g in np.asarray(scene.grasp_segments) if int(g) >= 0}
-    if with_points and scene.segments:
-        sized = [s for s in scene.segments if s.id in with_points]
-        if sized:
-            return max(sized, key=lambda s: s.n_points).id
-    if scene.segments:
-        return max(scene.segments, key=lambda s: s.n_points).id
+    with_points = set(np.asarray(scene.grasp_segments).tolist())
+    candidates = [s for s in scene.segments if s.id in with_points] or list(scene.segments)
+    if candidates:
+        return max(candidates, key=lambda s: s.n_points).id
     raise p.ProtocolError(p.ErrorCode.NO_GRASP_POINTS, "the scene has no object segment", stage="propose")

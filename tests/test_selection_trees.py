@@ -102,10 +102,14 @@ def test_a_file_of_another_feature_set_or_with_broken_trees_is_refused(tmp_path)
         load_model(path)
 
 
-def test_scores_refuse_features_of_the_wrong_width() -> None:
+def test_scores_refuse_features_of_the_wrong_width_or_not_finite() -> None:
     clf, X, names = _fitted(iters=3)
     with pytest.raises(SelectionError, match="shape"):
         score(from_sklearn(clf, names, "rank"), X[:, :10])
+    bad = X[:5].copy()
+    bad[2, 3] = np.nan
+    with pytest.raises(SelectionError, match="finite"):
+        score(from_sklearn(clf, names, "rank"), bad)
 
 
 def test_the_selection_service_scores_with_a_tree_model_file(tmp_path) -> None:

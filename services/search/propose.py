@@ -28,7 +28,8 @@ from stairgrasp.services.robot_model.hand_geometry import HandGeometry
 from .componentwise import Component, ComponentwiseConfig, componentwise_grasps
 from .config import SearchConfig
 from .errors import SearchError
-from .orthogonal import OrthogonalConfig, PalmTarget, orthogonal_grasps, slide_targets, stack_poses
+from .orthogonal import (OrthogonalConfig, PalmTarget, complete_to_support, orthogonal_grasps, slide_targets,
+                         stack_poses)
 from .pose import configure_poses
 from .result import SearchResult
 from .support import FingertipSupport
@@ -112,6 +113,9 @@ def _with_slides(targets: list[PalmTarget], result: SearchResult, planned_on: np
     docstring), and the result with the candidates re-indexed onto the new list; the funnel counts both passes."""
     feasible = {c.point_index for c in result.candidates}
     first = min(feasible) if feasible else len(targets)
+    if first == 0:  # the seed's first target fits: nothing to slide
+        return targets, result
+    completed = complete_to_support(planned_on, support, ortho.column_cell, ortho.column_layers)  # once for all
     out: list[PalmTarget] = []
     index: dict[int, int] = {}
     extra: list[Candidate] = []
@@ -122,7 +126,7 @@ def _with_slides(targets: list[PalmTarget], result: SearchResult, planned_on: np
         out.append(t)
         if i >= first or found:
             continue
-        slid = slide_targets(planned_on, t, ortho, support)
+        slid = slide_targets(completed, t, ortho)
         if not slid:
             continue
         more = configure_poses(stack_poses(slid), obstacle, model, config, object_points=object_points,

@@ -261,6 +261,8 @@ def score_trees(model: TreeModel, X: np.ndarray) -> np.ndarray:
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != len(model.feature_names):
         raise SelectionError(f"X must have shape (M, {len(model.feature_names)}), got {X.shape}")
+    if not np.all(np.isfinite(X)):  # the lockstep step (x > threshold) would send a NaN left, by accident
+        raise SelectionError("tree model features must be finite")
     a, b = model.platt
     return 0.5 * (1.0 + np.tanh(0.5 * (a * raw_scores(model, X) + b)))
 
